@@ -1,0 +1,13 @@
+//! The learner: SAC (ALGORITHMS.md §2) and everything it owns.
+//!
+//! Every tensor lives on the job's learner thread ([`learner`]); async code only
+//! talks to it through channels.
+
+pub mod actor;
+pub mod adam;
+
+pub mod polyak;
+pub mod replay;
+pub mod sac;
+pub mod twin_q;
+pub mod weights;

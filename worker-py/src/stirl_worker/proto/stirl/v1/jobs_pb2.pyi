@@ -1,0 +1,247 @@
+from google.protobuf.internal import containers as _containers
+from google.protobuf.internal import enum_type_wrapper as _enum_type_wrapper
+from google.protobuf import descriptor as _descriptor
+from google.protobuf import message as _message
+from collections.abc import Iterable as _Iterable, Mapping as _Mapping
+from typing import ClassVar as _ClassVar, Optional as _Optional, Union as _Union
+
+DESCRIPTOR: _descriptor.FileDescriptor
+
+class JobState(int, metaclass=_enum_type_wrapper.EnumTypeWrapper):
+    __slots__ = ()
+    JOB_STATE_UNSPECIFIED: _ClassVar[JobState]
+    JOB_STATE_QUEUED: _ClassVar[JobState]
+    JOB_STATE_RUNNING: _ClassVar[JobState]
+    JOB_STATE_SUCCEEDED: _ClassVar[JobState]
+    JOB_STATE_FAILED: _ClassVar[JobState]
+    JOB_STATE_CANCELLED: _ClassVar[JobState]
+JOB_STATE_UNSPECIFIED: JobState
+JOB_STATE_QUEUED: JobState
+JOB_STATE_RUNNING: JobState
+JOB_STATE_SUCCEEDED: JobState
+JOB_STATE_FAILED: JobState
+JOB_STATE_CANCELLED: JobState
+
+class JobSpec(_message.Message):
+    __slots__ = ("kind", "name", "env", "seed", "total_env_steps", "sac", "rollout", "eval", "learner")
+    KIND_FIELD_NUMBER: _ClassVar[int]
+    NAME_FIELD_NUMBER: _ClassVar[int]
+    ENV_FIELD_NUMBER: _ClassVar[int]
+    SEED_FIELD_NUMBER: _ClassVar[int]
+    TOTAL_ENV_STEPS_FIELD_NUMBER: _ClassVar[int]
+    SAC_FIELD_NUMBER: _ClassVar[int]
+    ROLLOUT_FIELD_NUMBER: _ClassVar[int]
+    EVAL_FIELD_NUMBER: _ClassVar[int]
+    LEARNER_FIELD_NUMBER: _ClassVar[int]
+    kind: str
+    name: str
+    env: str
+    seed: int
+    total_env_steps: int
+    sac: SacSpec
+    rollout: RolloutSpec
+    eval: EvalSpec
+    learner: LearnerSpec
+    def __init__(self, kind: _Optional[str] = ..., name: _Optional[str] = ..., env: _Optional[str] = ..., seed: _Optional[int] = ..., total_env_steps: _Optional[int] = ..., sac: _Optional[_Union[SacSpec, _Mapping]] = ..., rollout: _Optional[_Union[RolloutSpec, _Mapping]] = ..., eval: _Optional[_Union[EvalSpec, _Mapping]] = ..., learner: _Optional[_Union[LearnerSpec, _Mapping]] = ...) -> None: ...
+
+class SacSpec(_message.Message):
+    __slots__ = ("hidden", "lr", "batch_size", "buffer_size", "gamma", "tau", "alpha", "initial_alpha", "target_entropy", "learning_starts", "update_to_data", "rate_tolerance", "push_every")
+    HIDDEN_FIELD_NUMBER: _ClassVar[int]
+    LR_FIELD_NUMBER: _ClassVar[int]
+    BATCH_SIZE_FIELD_NUMBER: _ClassVar[int]
+    BUFFER_SIZE_FIELD_NUMBER: _ClassVar[int]
+    GAMMA_FIELD_NUMBER: _ClassVar[int]
+    TAU_FIELD_NUMBER: _ClassVar[int]
+    ALPHA_FIELD_NUMBER: _ClassVar[int]
+    INITIAL_ALPHA_FIELD_NUMBER: _ClassVar[int]
+    TARGET_ENTROPY_FIELD_NUMBER: _ClassVar[int]
+    LEARNING_STARTS_FIELD_NUMBER: _ClassVar[int]
+    UPDATE_TO_DATA_FIELD_NUMBER: _ClassVar[int]
+    RATE_TOLERANCE_FIELD_NUMBER: _ClassVar[int]
+    PUSH_EVERY_FIELD_NUMBER: _ClassVar[int]
+    hidden: _containers.RepeatedScalarFieldContainer[int]
+    lr: float
+    batch_size: int
+    buffer_size: int
+    gamma: float
+    tau: float
+    alpha: float
+    initial_alpha: float
+    target_entropy: float
+    learning_starts: int
+    update_to_data: float
+    rate_tolerance: int
+    push_every: int
+    def __init__(self, hidden: _Optional[_Iterable[int]] = ..., lr: _Optional[float] = ..., batch_size: _Optional[int] = ..., buffer_size: _Optional[int] = ..., gamma: _Optional[float] = ..., tau: _Optional[float] = ..., alpha: _Optional[float] = ..., initial_alpha: _Optional[float] = ..., target_entropy: _Optional[float] = ..., learning_starts: _Optional[int] = ..., update_to_data: _Optional[float] = ..., rate_tolerance: _Optional[int] = ..., push_every: _Optional[int] = ...) -> None: ...
+
+class RolloutSpec(_message.Message):
+    __slots__ = ("envs_per_worker", "batch_steps", "max_workers")
+    ENVS_PER_WORKER_FIELD_NUMBER: _ClassVar[int]
+    BATCH_STEPS_FIELD_NUMBER: _ClassVar[int]
+    MAX_WORKERS_FIELD_NUMBER: _ClassVar[int]
+    envs_per_worker: int
+    batch_steps: int
+    max_workers: int
+    def __init__(self, envs_per_worker: _Optional[int] = ..., batch_steps: _Optional[int] = ..., max_workers: _Optional[int] = ...) -> None: ...
+
+class EvalSpec(_message.Message):
+    __slots__ = ("every_steps", "episodes")
+    EVERY_STEPS_FIELD_NUMBER: _ClassVar[int]
+    EPISODES_FIELD_NUMBER: _ClassVar[int]
+    every_steps: int
+    episodes: int
+    def __init__(self, every_steps: _Optional[int] = ..., episodes: _Optional[int] = ...) -> None: ...
+
+class LearnerSpec(_message.Message):
+    __slots__ = ("device", "threads", "checkpoint_every_steps")
+    DEVICE_FIELD_NUMBER: _ClassVar[int]
+    THREADS_FIELD_NUMBER: _ClassVar[int]
+    CHECKPOINT_EVERY_STEPS_FIELD_NUMBER: _ClassVar[int]
+    device: str
+    threads: int
+    checkpoint_every_steps: int
+    def __init__(self, device: _Optional[str] = ..., threads: _Optional[int] = ..., checkpoint_every_steps: _Optional[int] = ...) -> None: ...
+
+class Progress(_message.Message):
+    __slots__ = ("env_steps", "total_env_steps", "updates", "updates_per_s", "env_steps_per_s", "episodic_return", "eval_return", "workers", "policy_version")
+    ENV_STEPS_FIELD_NUMBER: _ClassVar[int]
+    TOTAL_ENV_STEPS_FIELD_NUMBER: _ClassVar[int]
+    UPDATES_FIELD_NUMBER: _ClassVar[int]
+    UPDATES_PER_S_FIELD_NUMBER: _ClassVar[int]
+    ENV_STEPS_PER_S_FIELD_NUMBER: _ClassVar[int]
+    EPISODIC_RETURN_FIELD_NUMBER: _ClassVar[int]
+    EVAL_RETURN_FIELD_NUMBER: _ClassVar[int]
+    WORKERS_FIELD_NUMBER: _ClassVar[int]
+    POLICY_VERSION_FIELD_NUMBER: _ClassVar[int]
+    env_steps: int
+    total_env_steps: int
+    updates: int
+    updates_per_s: float
+    env_steps_per_s: float
+    episodic_return: float
+    eval_return: float
+    workers: int
+    policy_version: int
+    def __init__(self, env_steps: _Optional[int] = ..., total_env_steps: _Optional[int] = ..., updates: _Optional[int] = ..., updates_per_s: _Optional[float] = ..., env_steps_per_s: _Optional[float] = ..., episodic_return: _Optional[float] = ..., eval_return: _Optional[float] = ..., workers: _Optional[int] = ..., policy_version: _Optional[int] = ...) -> None: ...
+
+class Job(_message.Message):
+    __slots__ = ("id", "name", "state", "reason", "spec", "progress", "created_unix_ms", "updated_unix_ms", "best_eval_return")
+    ID_FIELD_NUMBER: _ClassVar[int]
+    NAME_FIELD_NUMBER: _ClassVar[int]
+    STATE_FIELD_NUMBER: _ClassVar[int]
+    REASON_FIELD_NUMBER: _ClassVar[int]
+    SPEC_FIELD_NUMBER: _ClassVar[int]
+    PROGRESS_FIELD_NUMBER: _ClassVar[int]
+    CREATED_UNIX_MS_FIELD_NUMBER: _ClassVar[int]
+    UPDATED_UNIX_MS_FIELD_NUMBER: _ClassVar[int]
+    BEST_EVAL_RETURN_FIELD_NUMBER: _ClassVar[int]
+    id: str
+    name: str
+    state: JobState
+    reason: str
+    spec: JobSpec
+    progress: Progress
+    created_unix_ms: int
+    updated_unix_ms: int
+    best_eval_return: float
+    def __init__(self, id: _Optional[str] = ..., name: _Optional[str] = ..., state: _Optional[_Union[JobState, str]] = ..., reason: _Optional[str] = ..., spec: _Optional[_Union[JobSpec, _Mapping]] = ..., progress: _Optional[_Union[Progress, _Mapping]] = ..., created_unix_ms: _Optional[int] = ..., updated_unix_ms: _Optional[int] = ..., best_eval_return: _Optional[float] = ...) -> None: ...
+
+class MetricPoint(_message.Message):
+    __slots__ = ("tag", "step", "value")
+    TAG_FIELD_NUMBER: _ClassVar[int]
+    STEP_FIELD_NUMBER: _ClassVar[int]
+    VALUE_FIELD_NUMBER: _ClassVar[int]
+    tag: str
+    step: int
+    value: float
+    def __init__(self, tag: _Optional[str] = ..., step: _Optional[int] = ..., value: _Optional[float] = ...) -> None: ...
+
+class JobEvent(_message.Message):
+    __slots__ = ("job", "metrics")
+    JOB_FIELD_NUMBER: _ClassVar[int]
+    METRICS_FIELD_NUMBER: _ClassVar[int]
+    job: Job
+    metrics: _containers.RepeatedCompositeFieldContainer[MetricPoint]
+    def __init__(self, job: _Optional[_Union[Job, _Mapping]] = ..., metrics: _Optional[_Iterable[_Union[MetricPoint, _Mapping]]] = ...) -> None: ...
+
+class SubmitJobRequest(_message.Message):
+    __slots__ = ("spec",)
+    SPEC_FIELD_NUMBER: _ClassVar[int]
+    spec: JobSpec
+    def __init__(self, spec: _Optional[_Union[JobSpec, _Mapping]] = ...) -> None: ...
+
+class SubmitJobResponse(_message.Message):
+    __slots__ = ("job",)
+    JOB_FIELD_NUMBER: _ClassVar[int]
+    job: Job
+    def __init__(self, job: _Optional[_Union[Job, _Mapping]] = ...) -> None: ...
+
+class GetJobRequest(_message.Message):
+    __slots__ = ("id",)
+    ID_FIELD_NUMBER: _ClassVar[int]
+    id: str
+    def __init__(self, id: _Optional[str] = ...) -> None: ...
+
+class ListJobsRequest(_message.Message):
+    __slots__ = ()
+    def __init__(self) -> None: ...
+
+class ListJobsResponse(_message.Message):
+    __slots__ = ("jobs",)
+    JOBS_FIELD_NUMBER: _ClassVar[int]
+    jobs: _containers.RepeatedCompositeFieldContainer[Job]
+    def __init__(self, jobs: _Optional[_Iterable[_Union[Job, _Mapping]]] = ...) -> None: ...
+
+class CancelJobRequest(_message.Message):
+    __slots__ = ("id",)
+    ID_FIELD_NUMBER: _ClassVar[int]
+    id: str
+    def __init__(self, id: _Optional[str] = ...) -> None: ...
+
+class WatchJobRequest(_message.Message):
+    __slots__ = ("id",)
+    ID_FIELD_NUMBER: _ClassVar[int]
+    id: str
+    def __init__(self, id: _Optional[str] = ...) -> None: ...
+
+class Artifact(_message.Message):
+    __slots__ = ("job_id", "name", "size_bytes", "kind")
+    JOB_ID_FIELD_NUMBER: _ClassVar[int]
+    NAME_FIELD_NUMBER: _ClassVar[int]
+    SIZE_BYTES_FIELD_NUMBER: _ClassVar[int]
+    KIND_FIELD_NUMBER: _ClassVar[int]
+    job_id: str
+    name: str
+    size_bytes: int
+    kind: str
+    def __init__(self, job_id: _Optional[str] = ..., name: _Optional[str] = ..., size_bytes: _Optional[int] = ..., kind: _Optional[str] = ...) -> None: ...
+
+class ListArtifactsRequest(_message.Message):
+    __slots__ = ("job_id",)
+    JOB_ID_FIELD_NUMBER: _ClassVar[int]
+    job_id: str
+    def __init__(self, job_id: _Optional[str] = ...) -> None: ...
+
+class ListArtifactsResponse(_message.Message):
+    __slots__ = ("artifacts",)
+    ARTIFACTS_FIELD_NUMBER: _ClassVar[int]
+    artifacts: _containers.RepeatedCompositeFieldContainer[Artifact]
+    def __init__(self, artifacts: _Optional[_Iterable[_Union[Artifact, _Mapping]]] = ...) -> None: ...
+
+class DownloadArtifactRequest(_message.Message):
+    __slots__ = ("job_id", "name")
+    JOB_ID_FIELD_NUMBER: _ClassVar[int]
+    NAME_FIELD_NUMBER: _ClassVar[int]
+    job_id: str
+    name: str
+    def __init__(self, job_id: _Optional[str] = ..., name: _Optional[str] = ...) -> None: ...
+
+class ArtifactChunk(_message.Message):
+    __slots__ = ("data", "offset", "total_size")
+    DATA_FIELD_NUMBER: _ClassVar[int]
+    OFFSET_FIELD_NUMBER: _ClassVar[int]
+    TOTAL_SIZE_FIELD_NUMBER: _ClassVar[int]
+    data: bytes
+    offset: int
+    total_size: int
+    def __init__(self, data: _Optional[bytes] = ..., offset: _Optional[int] = ..., total_size: _Optional[int] = ...) -> None: ...

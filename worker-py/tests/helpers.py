@@ -1,0 +1,32 @@
+"""Shared test helpers: safetensors actor weights."""
+
+from __future__ import annotations
+
+import numpy as np
+from safetensors.numpy import save
+
+
+def actor_tensors(
+    obs_dim: int,
+    act_dim: int,
+    hidden=(8,),
+    seed: int = 0,
+    scale: float = 0.3,
+    log_std_bias: float = -1.0,
+) -> dict[str, np.ndarray]:
+    rng = np.random.default_rng(seed)
+    tensors = {}
+    size = obs_dim
+    for k, h in enumerate(hidden, start=1):
+        tensors[f"fc{k}.weight"] = (rng.standard_normal((h, size)) * scale).astype(np.float32)
+        tensors[f"fc{k}.bias"] = (rng.standard_normal(h) * scale).astype(np.float32)
+        size = h
+    tensors["mu.weight"] = (rng.standard_normal((act_dim, size)) * scale).astype(np.float32)
+    tensors["mu.bias"] = np.zeros(act_dim, np.float32)
+    tensors["log_std.weight"] = np.zeros((act_dim, size), np.float32)
+    tensors["log_std.bias"] = np.full(act_dim, log_std_bias, np.float32)
+    return tensors
+
+
+def actor_weights(*args, metadata=None, **kwargs) -> bytes:
+    return save(actor_tensors(*args, **kwargs), metadata=metadata)
