@@ -1,4 +1,15 @@
 //! The stirl server: job registry, worker sessions and the per-job SAC learner.
 #![forbid(unsafe_code)]
 
+pub mod api;
+pub mod jobs;
 pub mod learn;
+pub mod metrics;
+pub mod server;
+pub mod store;
+
+/// Logs to stderr, filtered by `RUST_LOG` (default `info`).
+pub fn init_tracing() {
+    let filter = tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info"));
+    let _ = tracing_subscriber::fmt().with_env_filter(filter).with_writer(std::io::stderr).try_init();
+}

@@ -1,1 +1,21 @@
-fn main() {}
+//! `stirl-server`: runs the training server until SIGINT or SIGTERM.
+#![forbid(unsafe_code)]
+
+use clap::Parser;
+
+#[derive(Parser)]
+#[command(name = "stirl-server", version, about = "The stirl training server")]
+struct Cli {
+    #[command(flatten)]
+    server: stirl_server::server::ServerArgs,
+}
+
+#[tokio::main]
+async fn main() -> anyhow::Result<()> {
+    stirl_server::init_tracing();
+    let cli = Cli::parse();
+    let server = stirl_server::server::start(&cli.server).await?;
+    stirl_server::server::termination_signal().await;
+    server.shutdown().await;
+    Ok(())
+}

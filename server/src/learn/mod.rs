@@ -5,6 +5,7 @@
 
 pub mod actor;
 pub mod adam;
+pub mod learner;
 
 pub mod polyak;
 pub mod replay;

@@ -1,0 +1,111 @@
+//! `stirl.v1.JobService`: the client API.
+
+use crate::jobs::service::Service;
+use crate::jobs::state::JobState;
+use std::pin::Pin;
+use std::sync::Arc;
+use stirl_proto::v1::job_service_server::JobService;
+use stirl_proto::v1::*;
+use tokio::sync::{broadcast, mpsc};
+use tokio_stream::wrappers::ReceiverStream;
+use tonic::{Request, Response, Status};
+
+/// Chunk size of `DownloadArtifact`.
+pub const CHUNK_BYTES: usize = 1 << 20;
+
+pub struct JobApi {
+    pub service: Arc<Service>,
+}
+
+type Stream<T> = Pin<Box<dyn tokio_stream::Stream<Item = Result<T, Status>> + Send>>;
+
+fn is_final(job: &Job) -> bool {
+    matches!(stirl_proto::v1::JobState::try_from(job.state), Ok(stirl_proto::v1::JobState::Succeeded | stirl_proto::v1::JobState::Failed | stirl_proto::v1::JobState::Cancelled))
+}
+
+#[tonic::async_trait]
+impl JobService for JobApi {
+    async fn submit_job(&self, req: Request<SubmitJobRequest>) -> Result<Response<SubmitJobResponse>, Status> {
+        let spec = req.into_inner().spec.ok_or_else(|| Status::invalid_argument("invalid job spec: spec: missing"))?;
+        let job = self.service.submit(&spec)?;
+        Ok(Response::new(SubmitJobResponse { job: Some(job) }))
+    }
+
+    async fn get_job(&self, req: Request<GetJobRequest>) -> Result<Response<Job>, Status> {
+        Ok(Response::new(self.service.job(&req.into_inner().id)?))
+    }
+
+    async fn list_jobs(&self, _req: Request<ListJobsRequest>) -> Result<Response<ListJobsResponse>, Status> {
+        Ok(Response::new(ListJobsResponse { jobs: self.service.jobs()? }))
+    }
+
+    async fn cancel_job(&self, req: Request<CancelJobRequest>) -> Result<Response<Job>, Status> {
+        Ok(Response::new(self.service.cancel(&req.into_inner().id)?))
+    }
+
+    type WatchJobStream = Stream<JobEvent>;
+
+    async fn watch_job(&self, req: Request<WatchJobRequest>) -> Result<Response<Self::WatchJobStream>, Status> {
+        let id = req.into_inner().id;
+        let (job, events) = self.service.watch(&id)?;
+        let (tx, rx) = mpsc::channel(16);
+        let service = self.service.clone();
+        tokio::spawn(async move {
+            let done = is_final(&job);
+            if tx.send(Ok(JobEvent { job: Some(job), metrics: vec![] })).await.is_err() || done {
+                return;
+            }
+            let Some(mut events) = events else { return };
+            loop {
+                match events.recv().await {
+                    Ok(ev) => {
+                        let last = ev.job.as_ref().is_some_and(is_final);
+                        if tx.send(Ok(ev)).await.is_err() || last {
+                            return;
+                        }
+                    }
+                    Err(broadcast::error::RecvError::Lagged(_)) => continue,
+                    Err(broadcast::error::RecvError::Closed) => {
+                        // The runtime is gone: the job ended. Send its final record.
+                        if let Ok(job) = service.job(&id) {
+                            let _ = tx.send(Ok(JobEvent { job: Some(job), metrics: vec![] })).await;
+                        }
+                        return;
+                    }
+                }
+            }
+        });
+        Ok(Response::new(Box::pin(ReceiverStream::new(rx))))
+    }
+
+    async fn list_artifacts(&self, req: Request<ListArtifactsRequest>) -> Result<Response<ListArtifactsResponse>, Status> {
+        Ok(Response::new(ListArtifactsResponse { artifacts: self.service.artifacts(&req.into_inner().job_id)? }))
+    }
+
+    type DownloadArtifactStream = Stream<ArtifactChunk>;
+
+    async fn download_artifact(&self, req: Request<DownloadArtifactRequest>) -> Result<Response<Self::DownloadArtifactStream>, Status> {
+        let req = req.into_inner();
+        let path = self.service.artifact_path(&req.job_id, &req.name)?;
+        let bytes = tokio::fs::read(&path).await.map_err(|e| Status::not_found(format!("artifact `{}` of job `{}`: {e}", req.name, req.job_id)))?;
+        let total = bytes.len() as u64;
+        let chunks: Vec<Result<ArtifactChunk, Status>> = if bytes.is_empty() {
+            vec![Ok(ArtifactChunk { data: vec![], offset: 0, total_size: 0 })]
+        } else {
+            bytes.chunks(CHUNK_BYTES).enumerate().map(|(i, c)| Ok(ArtifactChunk { data: c.to_vec(), offset: (i * CHUNK_BYTES) as u64, total_size: total })).collect()
+        };
+        Ok(Response::new(Box::pin(tokio_stream::iter(chunks))))
+    }
+}
+
+/// Job states as the CLI names them.
+pub fn state_name(state: i32) -> &'static str {
+    match stirl_proto::v1::JobState::try_from(state) {
+        Ok(stirl_proto::v1::JobState::Queued) => JobState::Queued.as_str(),
+        Ok(stirl_proto::v1::JobState::Running) => JobState::Running.as_str(),
+        Ok(stirl_proto::v1::JobState::Succeeded) => JobState::Succeeded.as_str(),
+        Ok(stirl_proto::v1::JobState::Failed) => JobState::Failed.as_str(),
+        Ok(stirl_proto::v1::JobState::Cancelled) => JobState::Cancelled.as_str(),
+        _ => "unknown",
+    }
+}

@@ -1,0 +1,198 @@
+//! The dispatcher: one loop that expires leases and hands out every task, credit
+//! and policy update. Keeping all scheduling decisions here, under one lock of
+//! the worker pool, makes them easy to reason about.
+
+use super::runtime::{lock, JobRuntime};
+use super::service::Service;
+use super::workers::{CollectTask, Pending, Worker, WorkerPool};
+use std::sync::atomic::Ordering;
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+use stirl_proto::v1::{server_message::Msg, Assign, Credits, PolicyUpdate, TaskKind};
+
+/// Batches a worker may have granted at once: one being collected, one queued,
+/// so a worker never idles waiting for its next credit.
+const CREDIT_WINDOW: u64 = 2;
+const TICK: Duration = Duration::from_millis(20);
+
+pub async fn run(service: Arc<Service>, mut shutdown: tokio::sync::watch::Receiver<bool>) {
+    loop {
+        dispatch(&service);
+        tokio::select! {
+            _ = service.wake.notified() => {}
+            _ = tokio::time::sleep(TICK) => {}
+            _ = shutdown.changed() => return,
+        }
+    }
+}
+
+/// One scheduling pass.
+pub fn dispatch(service: &Arc<Service>) {
+    let jobs = service.active_jobs();
+    let mut pool = lock(&service.pool);
+    expire_leases(service, &mut pool, &jobs);
+    describe_envs(&mut pool, &jobs);
+    assign_collectors(&mut pool, &jobs);
+    for w in pool.workers.values_mut() {
+        feed_collector(w, &jobs);
+    }
+    assign_evals(&mut pool, &jobs);
+    service.metrics.workers_connected.set(pool.connected() as i64);
+}
+
+fn expire_leases(service: &Service, pool: &mut WorkerPool, jobs: &[Arc<JobRuntime>]) {
+    for gone in pool.expire(service.config.lease, Instant::now()) {
+        let w = gone.worker;
+        tracing::warn!(
+            worker = %w.worker_id, incarnation = %w.incarnation,
+            "worker lease expired after {} ms without a heartbeat; returning its tasks to the queue",
+            gone.idle.as_millis()
+        );
+        if let Some(task) = w.collect {
+            if let Some(job) = find(jobs, &task.job_id) {
+                job.counters.in_flight.fetch_sub(task.outstanding, Ordering::Relaxed);
+            }
+        }
+        for (_, pending) in w.pending {
+            match pending {
+                Pending::Describe { job_id } => {
+                    if let Some(job) = find(jobs, &job_id) {
+                        *lock(&job.describing) = None;
+                    }
+                }
+                Pending::Eval { job_id, request } => {
+                    if let Some(job) = find(jobs, &job_id) {
+                        lock(&job.evals).push_front(request);
+                    }
+                }
+            }
+        }
+    }
+}
+
+fn find<'a>(jobs: &'a [Arc<JobRuntime>], id: &str) -> Option<&'a Arc<JobRuntime>> {
+    jobs.iter().find(|j| j.id == id)
+}
+
+fn describe_envs(pool: &mut WorkerPool, jobs: &[Arc<JobRuntime>]) {
+    for job in jobs.iter().filter(|j| j.env_info().is_none()) {
+        if lock(&job.describing).is_some() {
+            continue;
+        }
+        let task_id = pool.task_id();
+        let Some(w) = pool.workers.values_mut().find(|w| w.env_ids.contains(&job.spec.env)) else { continue };
+        let assign = Assign { task_id, job_id: job.id.clone(), kind: TaskKind::Describe as i32, env_id: job.spec.env.clone(), ..Default::default() };
+        if w.send(Msg::Assign(assign)) {
+            w.pending.insert(task_id, Pending::Describe { job_id: job.id.clone() });
+            *lock(&job.describing) = Some(task_id);
+        }
+    }
+}
+
+/// Gives every idle worker to the learning job with the fewest workers, and
+/// moves an idle-between-batches worker from a job above its fair share to one below.
+fn assign_collectors(pool: &mut WorkerPool, jobs: &[Arc<JobRuntime>]) {
+    let learning: Vec<&Arc<JobRuntime>> = jobs.iter().filter(|j| j.is_learning() && j.received() < j.spec.total_env_steps).collect();
+    let count = |pool: &WorkerPool, id: &str| pool.workers.values().filter(|w| w.collect.as_ref().is_some_and(|c| c.job_id == id)).count();
+    let sessions: Vec<u64> = pool.workers.keys().copied().collect();
+    for session in sessions {
+        let w = &pool.workers[&session];
+        let current = w.collect.as_ref().map(|c| (c.job_id.clone(), c.outstanding));
+        let candidates: Vec<&&Arc<JobRuntime>> = learning
+            .iter()
+            .filter(|j| w.env_ids.contains(&j.spec.env))
+            .filter(|j| j.spec.rollout.max_workers == 0 || count(pool, &j.id) < j.spec.rollout.max_workers as usize)
+            .collect();
+        let Some(best) = candidates.iter().min_by_key(|j| (count(pool, &j.id), j.id.clone())) else { continue };
+        let movable = match &current {
+            None => true,
+            Some((job_id, _)) if !learning.iter().any(|j| &j.id == job_id) => true,
+            Some((job_id, outstanding)) => {
+                *outstanding == 0 && job_id != &best.id && count(pool, job_id) > count(pool, &best.id) + 1
+            }
+        };
+        if movable {
+            let task_id = pool.task_id();
+            start_collect(pool.workers.get_mut(&session).expect("listed above"), best, task_id);
+        }
+    }
+}
+
+fn start_collect(w: &mut Worker, job: &JobRuntime, task_id: u64) {
+    if let Some(old) = w.collect.take() {
+        tracing::debug!(worker = %w.worker_id, from = %old.job_id, to = %job.id, "moving worker");
+    }
+    let assign = Assign {
+        task_id,
+        job_id: job.id.clone(),
+        kind: TaskKind::Collect as i32,
+        env_id: job.spec.env.clone(),
+        seed: job.spec.seed.wrapping_add(task_id * 1_000),
+        num_envs: job.spec.rollout.envs_per_worker.min(w.max_envs.max(1)),
+        batch_steps: job.spec.rollout.batch_steps,
+        ..Default::default()
+    };
+    if w.send(Msg::Assign(assign)) {
+        w.collect = Some(CollectTask { task_id, job_id: job.id.clone(), batch_steps: job.spec.rollout.batch_steps as u64, outstanding: 0, next_seq: 0 });
+    }
+}
+
+/// Sends a collecting worker its job's newest policy, then credits as the rate limiter allows.
+fn feed_collector(w: &mut Worker, jobs: &[Arc<JobRuntime>]) {
+    let Some(task) = w.collect.as_ref() else { return };
+    let Some(job) = find(jobs, &task.job_id) else { return };
+    send_policy(w, job);
+    let task = w.collect.as_mut().expect("checked above");
+    while task.outstanding < CREDIT_WINDOW * task.batch_steps && job.may_grant(task.batch_steps) {
+        if !w.outbox.try_send(Ok(credit(task.task_id))).is_ok() {
+            break;
+        }
+        task.outstanding += task.batch_steps;
+        job.counters.in_flight.fetch_add(task.batch_steps, Ordering::Relaxed);
+    }
+}
+
+fn credit(task_id: u64) -> stirl_proto::v1::ServerMessage {
+    stirl_proto::v1::ServerMessage { msg: Some(Msg::Credits(Credits { task_id, batches: 1 })) }
+}
+
+fn send_policy(w: &mut Worker, job: &JobRuntime) {
+    let policy = job.policy.borrow().clone();
+    let sent = w.sent_versions.get(&job.id).copied();
+    if sent.is_some_and(|v| v >= policy.version) {
+        return;
+    }
+    let update = PolicyUpdate { job_id: job.id.clone(), version: policy.version, weights: policy.weights.as_ref().clone() };
+    if w.send(Msg::Policy(update)) {
+        w.sent_versions.insert(job.id.clone(), policy.version);
+    }
+}
+
+fn assign_evals(pool: &mut WorkerPool, jobs: &[Arc<JobRuntime>]) {
+    for job in jobs {
+        loop {
+            let Some(request) = lock(&job.evals).front().copied() else { break };
+            let task_id = pool.task_id();
+            // Prefer a worker already collecting for this job: it has the envs made.
+            let mut able: Vec<&mut Worker> = pool.workers.values_mut().filter(|w| w.env_ids.contains(&job.spec.env) && !w.has_eval()).collect();
+            able.sort_by_key(|w| !w.collect.as_ref().is_some_and(|c| c.job_id == job.id));
+            let Some(w) = able.into_iter().next() else { break };
+            send_policy(w, job);
+            let assign = Assign {
+                task_id,
+                job_id: job.id.clone(),
+                kind: TaskKind::Eval as i32,
+                env_id: job.spec.env.clone(),
+                seed: request.seed,
+                episodes: request.episodes,
+                policy_version: request.policy_version,
+                ..Default::default()
+            };
+            if !w.send(Msg::Assign(assign)) {
+                break;
+            }
+            w.pending.insert(task_id, Pending::Eval { job_id: job.id.clone(), request });
+            lock(&job.evals).pop_front();
+        }
+    }
+}

@@ -1,0 +1,293 @@
+//! The job service: the registry, the active jobs and the worker pool, and every
+//! operation the gRPC layer exposes. All methods are synchronous and short.
+
+use super::runtime::{lock, EnvInfo, JobRuntime, LearnerMsg};
+use super::spec::{self, SpecError};
+use super::state::JobState;
+use super::workers::WorkerPool;
+use crate::metrics::prometheus::ServerMetrics;
+use crate::store::atomic::write_atomic;
+use crate::store::registry::{now_ms, ArtifactRow, JobRow, Registry, RegistryError};
+use std::collections::HashMap;
+use std::path::PathBuf;
+use std::sync::{Arc, Mutex};
+use std::time::Duration;
+use stirl_proto::v1::{Artifact, Job, JobEvent, JobSpec, Progress};
+use tokio::sync::{broadcast, Notify};
+
+#[derive(Debug, thiserror::Error)]
+pub enum ServiceError {
+    #[error("invalid job spec: {0}")]
+    InvalidSpec(#[from] SpecError),
+    #[error("invalid job spec: env: no connected worker can make `{env}`{hint}")]
+    UnknownEnv { env: String, hint: String },
+    #[error("no job with id `{0}`")]
+    NoSuchJob(String),
+    #[error("job `{0}` has no artifact `{1}`")]
+    NoSuchArtifact(String, String),
+    #[error("job `{id}` is already {state}")]
+    AlreadyFinal { id: String, state: &'static str },
+    #[error(transparent)]
+    Registry(#[from] RegistryError),
+    #[error("data folder: {0}")]
+    Io(#[from] std::io::Error),
+}
+
+#[derive(Debug, Clone)]
+pub struct ServiceConfig {
+    pub data_dir: PathBuf,
+    pub heartbeat: Duration,
+    pub lease: Duration,
+    pub max_message_bytes: usize,
+}
+
+pub struct Service {
+    pub config: ServiceConfig,
+    pub registry: Registry,
+    pub metrics: ServerMetrics,
+    jobs: Mutex<HashMap<String, Arc<JobRuntime>>>,
+    pub pool: Mutex<WorkerPool>,
+    /// Wakes the dispatcher when something it acts on changed.
+    pub wake: Notify,
+    learner_threads: Mutex<Vec<std::thread::JoinHandle<()>>>,
+}
+
+impl Service {
+    pub fn open(config: ServiceConfig) -> Result<Arc<Self>, ServiceError> {
+        std::fs::create_dir_all(config.data_dir.join("runs"))?;
+        let registry = Registry::open(&config.data_dir.join("registry.sqlite"))?;
+        for job in registry.unfinished_jobs()? {
+            let reason = format!("the server stopped while the job was {}; resuming is not supported yet", job.state.as_str());
+            tracing::warn!(job = %job.id, "{reason}");
+            registry.set_state(&job.id, JobState::Failed, &reason)?;
+        }
+        Ok(Arc::new(Self {
+            config,
+            registry,
+            metrics: ServerMetrics::new(),
+            jobs: Mutex::new(HashMap::new()),
+            pool: Mutex::new(WorkerPool::default()),
+            wake: Notify::new(),
+            learner_threads: Mutex::new(Vec::new()),
+        }))
+    }
+
+    pub fn run_dir(&self, id: &str) -> PathBuf {
+        self.config.data_dir.join("runs").join(id)
+    }
+
+    /// Jobs that are queued or running in this process.
+    pub fn active_jobs(&self) -> Vec<Arc<JobRuntime>> {
+        let mut jobs: Vec<_> = lock(&self.jobs).values().cloned().collect();
+        jobs.sort_by(|a, b| a.id.cmp(&b.id));
+        jobs
+    }
+
+    pub fn active_job(&self, id: &str) -> Option<Arc<JobRuntime>> {
+        lock(&self.jobs).get(id).cloned()
+    }
+
+    pub fn submit(&self, wire: &JobSpec) -> Result<Job, ServiceError> {
+        let spec = spec::resolve(wire)?;
+        self.check_env(&spec.env)?;
+        let id = format!("j-{}", &uuid::Uuid::new_v4().simple().to_string()[..12]);
+        let resolved = JobSpec::from(&spec);
+        let run_dir = self.run_dir(&id);
+        std::fs::create_dir_all(run_dir.join("checkpoints"))?;
+        let toml = toml::to_string_pretty(&resolved).map_err(std::io::Error::other)?;
+        write_atomic(&run_dir.join("spec.toml"), toml.as_bytes())?;
+        let now = now_ms();
+        let row = JobRow {
+            id: id.clone(),
+            name: spec.name.clone(),
+            state: JobState::Queued,
+            reason: String::new(),
+            spec_json: serde_json::to_string(&resolved).map_err(std::io::Error::other)?,
+            created_ms: now,
+            updated_ms: now,
+            env_steps: 0,
+            updates: 0,
+            best_eval: None,
+        };
+        self.registry.insert_job(&row)?;
+        self.registry.put_artifact(&ArtifactRow { job_id: id.clone(), name: "spec.toml".into(), kind: "spec".into(), size_bytes: toml.len() as u64 })?;
+        tracing::info!(job = %id, env = %spec.env, "job submitted");
+        lock(&self.jobs).insert(id.clone(), Arc::new(JobRuntime::new(id.clone(), spec)));
+        self.wake.notify_one();
+        self.job(&id)
+    }
+
+    /// Refuses an env no connected worker announced. With no worker connected the
+    /// job is accepted and waits, since workers may join later (docker-compose).
+    fn check_env(&self, env: &str) -> Result<(), ServiceError> {
+        let pool = lock(&self.pool);
+        let known = pool.known_envs();
+        if known.is_empty() || known.contains(env) {
+            return Ok(());
+        }
+        let lower = env.to_lowercase();
+        let stem = lower.split('-').next().unwrap_or(&lower).to_string();
+        let mut close: Vec<&str> = known.iter().copied().filter(|k| k.to_lowercase().contains(&stem)).collect();
+        close.sort();
+        close.truncate(5);
+        let hint = if close.is_empty() { String::new() } else { format!(" (similar: {})", close.join(", ")) };
+        Err(ServiceError::UnknownEnv { env: env.to_string(), hint })
+    }
+
+    pub fn job(&self, id: &str) -> Result<Job, ServiceError> {
+        let row = self.registry.job(id)?.ok_or_else(|| ServiceError::NoSuchJob(id.to_string()))?;
+        Ok(self.to_wire(row))
+    }
+
+    pub fn jobs(&self) -> Result<Vec<Job>, ServiceError> {
+        Ok(self.registry.jobs()?.into_iter().map(|r| self.to_wire(r)).collect())
+    }
+
+    fn to_wire(&self, row: JobRow) -> Job {
+        let spec: Option<JobSpec> = serde_json::from_str(&row.spec_json).ok();
+        let progress = match self.active_job(&row.id) {
+            Some(rt) => lock(&rt.progress).clone(),
+            None => Progress {
+                env_steps: row.env_steps,
+                updates: row.updates,
+                total_env_steps: spec.as_ref().and_then(|s| s.total_env_steps).unwrap_or(0),
+                eval_return: row.best_eval,
+                ..Default::default()
+            },
+        };
+        Job {
+            id: row.id,
+            name: row.name,
+            state: row.state.to_wire() as i32,
+            reason: row.reason,
+            spec,
+            progress: Some(progress),
+            created_unix_ms: row.created_ms,
+            updated_unix_ms: row.updated_ms,
+            best_eval_return: row.best_eval,
+        }
+    }
+
+    pub fn cancel(&self, id: &str) -> Result<Job, ServiceError> {
+        let row = self.registry.job(id)?.ok_or_else(|| ServiceError::NoSuchJob(id.to_string()))?;
+        if row.state.is_final() {
+            return Err(ServiceError::AlreadyFinal { id: id.to_string(), state: row.state.as_str() });
+        }
+        match self.active_job(id) {
+            Some(rt) if rt.to_learner(LearnerMsg::Cancel) => {}
+            _ => self.finish(id, JobState::Cancelled, "cancelled before it started"),
+        }
+        self.job(id)
+    }
+
+    /// Subscribes first and then reads the state, so no change is missed in between.
+    pub fn watch(&self, id: &str) -> Result<(Job, Option<broadcast::Receiver<JobEvent>>), ServiceError> {
+        let rx = self.active_job(id).map(|rt| rt.events.subscribe());
+        Ok((self.job(id)?, rx))
+    }
+
+    /// A worker described the env: start the job's learner thread.
+    pub fn start_learning(self: &Arc<Self>, job: &Arc<JobRuntime>, env: EnvInfo) {
+        *lock(&job.env) = Some(env.clone());
+        let (tx, rx) = std::sync::mpsc::channel();
+        *lock(&job.learner) = Some(tx);
+        if let Err(e) = self.set_state(&job.id, JobState::Running, "") {
+            tracing::error!(job = %job.id, "cannot record the running state: {e}");
+        }
+        self.metrics.jobs_running.inc();
+        tracing::info!(job = %job.id, obs_dim = env.obs_dim, act_dim = env.act_dim, "learner starting");
+        let handle = crate::learn::learner::spawn(self.clone(), job.clone(), env, rx);
+        lock(&self.learner_threads).push(handle);
+    }
+
+    fn set_state(&self, id: &str, state: JobState, reason: &str) -> Result<(), RegistryError> {
+        self.registry.set_state(id, state, reason)
+    }
+
+    /// Moves a job to a final state, forgets its runtime and tells its watchers.
+    /// Only the first call for a job counts; a running learner is told to stop.
+    pub fn finish(&self, id: &str, state: JobState, reason: &str) {
+        debug_assert!(state.is_final());
+        let Some(rt) = lock(&self.jobs).remove(id) else { return };
+        rt.to_learner(LearnerMsg::Cancel);
+        if let Err(e) = self.set_state(id, state, reason) {
+            tracing::error!(job = %id, "cannot record the final state: {e}");
+        }
+        if rt.is_learning() {
+            self.metrics.jobs_running.dec();
+        }
+        if let Ok(job) = self.job(id) {
+            let _ = rt.events.send(JobEvent { job: Some(job), metrics: vec![] });
+        }
+        match state {
+            JobState::Failed => tracing::warn!(job = %id, "job failed: {reason}"),
+            _ => tracing::info!(job = %id, "job {}", state.as_str()),
+        }
+        self.wake.notify_one();
+    }
+
+    /// Records progress and sends an event to the job's watchers.
+    pub fn publish(&self, job: &JobRuntime, progress: Progress, metrics: Vec<stirl_proto::v1::MetricPoint>, best_eval: Option<f64>) {
+        if let Err(e) = self.registry.set_progress(&job.id, progress.env_steps, progress.updates, best_eval) {
+            tracing::warn!(job = %job.id, "cannot record progress: {e}");
+        }
+        *lock(&job.progress) = progress;
+        if job.events.receiver_count() > 0 {
+            if let Ok(wire) = self.job(&job.id) {
+                let _ = job.events.send(JobEvent { job: Some(wire), metrics });
+            }
+        }
+    }
+
+    pub fn register_artifact(&self, job_id: &str, name: &str, kind: &str) -> Result<(), ServiceError> {
+        let size = std::fs::metadata(self.run_dir(job_id).join(name))?.len();
+        self.registry.put_artifact(&ArtifactRow { job_id: job_id.into(), name: name.into(), kind: kind.into(), size_bytes: size })?;
+        Ok(())
+    }
+
+    pub fn forget_artifacts_under(&self, job_id: &str, folder: &str) -> Result<(), ServiceError> {
+        for a in self.registry.artifacts(job_id)? {
+            if a.name.starts_with(folder) {
+                self.registry.remove_artifact(job_id, &a.name)?;
+            }
+        }
+        Ok(())
+    }
+
+    pub fn artifacts(&self, job_id: &str) -> Result<Vec<Artifact>, ServiceError> {
+        self.job(job_id)?;
+        Ok(self
+            .registry
+            .artifacts(job_id)?
+            .into_iter()
+            .map(|a| Artifact { job_id: a.job_id, name: a.name, size_bytes: a.size_bytes, kind: a.kind })
+            .collect())
+    }
+
+    /// The path of a registered artifact. Only registered names resolve, so a
+    /// request cannot reach outside the run folder.
+    pub fn artifact_path(&self, job_id: &str, name: &str) -> Result<PathBuf, ServiceError> {
+        let known = self.artifacts(job_id)?.into_iter().any(|a| a.name == name);
+        if !known {
+            return Err(ServiceError::NoSuchArtifact(job_id.into(), name.into()));
+        }
+        Ok(self.run_dir(job_id).join(name))
+    }
+
+    /// Asks every learner to checkpoint and stop, and waits up to `deadline` for them.
+    pub fn shutdown(&self, deadline: Duration) {
+        for job in self.active_jobs() {
+            job.to_learner(LearnerMsg::Shutdown);
+        }
+        let handles: Vec<_> = std::mem::take(&mut *lock(&self.learner_threads));
+        let until = std::time::Instant::now() + deadline;
+        for h in handles {
+            while !h.is_finished() && std::time::Instant::now() < until {
+                std::thread::sleep(Duration::from_millis(20));
+            }
+            if h.is_finished() {
+                let _ = h.join();
+            }
+        }
+    }
+}

@@ -1,0 +1,102 @@
+//! Checkpoint folders: `runs/<job>/checkpoints/step-<N>/` holding safetensors
+//! files and a `manifest.json`.
+//!
+//! A folder is written under a temporary name and renamed into place, so a
+//! checkpoint on disk is always complete. Old ones are pruned, except the best.
+
+use serde::Serialize;
+use std::path::{Path, PathBuf};
+
+/// The JSON manifest next to the tensors.
+#[derive(Debug, Clone, Serialize, serde::Deserialize, PartialEq)]
+pub struct Manifest {
+    pub job_id: String,
+    pub env: String,
+    pub obs_dim: u32,
+    pub act_dim: u32,
+    pub hidden: Vec<u32>,
+    pub env_steps: u64,
+    pub updates: u64,
+    pub policy_version: u64,
+    pub alpha: f64,
+    pub eval_return: Option<f64>,
+    /// File name → what it holds.
+    pub files: Vec<(String, String)>,
+}
+
+/// Folder name of the checkpoint at `env_steps`.
+pub fn folder_name(env_steps: u64) -> String {
+    format!("step-{env_steps:010}")
+}
+
+/// Writes one checkpoint and returns its folder. `files` are (name, bytes).
+pub fn write(checkpoints: &Path, manifest: &Manifest, files: &[(String, Vec<u8>)]) -> std::io::Result<PathBuf> {
+    std::fs::create_dir_all(checkpoints)?;
+    let name = folder_name(manifest.env_steps);
+    let tmp = checkpoints.join(format!(".{name}.tmp-{}", uuid::Uuid::new_v4().simple()));
+    std::fs::create_dir(&tmp)?;
+    for (file, bytes) in files {
+        std::fs::write(tmp.join(file), bytes)?;
+    }
+    let json = serde_json::to_vec_pretty(manifest).map_err(std::io::Error::other)?;
+    std::fs::write(tmp.join("manifest.json"), json)?;
+    std::fs::File::open(&tmp)?.sync_all()?;
+    let dest = checkpoints.join(&name);
+    if dest.exists() {
+        std::fs::remove_dir_all(&dest)?;
+    }
+    std::fs::rename(&tmp, &dest)?;
+    Ok(dest)
+}
+
+/// Deletes all but the newest `keep` checkpoint folders and `protect`. Returns the deleted names.
+pub fn prune(checkpoints: &Path, keep: usize, protect: Option<&str>) -> std::io::Result<Vec<String>> {
+    let mut names: Vec<String> = std::fs::read_dir(checkpoints)?
+        .filter_map(|e| e.ok())
+        .filter_map(|e| e.file_name().into_string().ok())
+        .filter(|n| n.starts_with("step-"))
+        .collect();
+    names.sort();
+    let cut = names.len().saturating_sub(keep);
+    let doomed: Vec<String> = names.into_iter().take(cut).filter(|n| Some(n.as_str()) != protect).collect();
+    for n in &doomed {
+        std::fs::remove_dir_all(checkpoints.join(n))?;
+    }
+    Ok(doomed)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn manifest(step: u64) -> Manifest {
+        Manifest {
+            job_id: "j".into(),
+            env: "E".into(),
+            obs_dim: 1,
+            act_dim: 1,
+            hidden: vec![4],
+            env_steps: step,
+            updates: step,
+            policy_version: 1,
+            alpha: 0.2,
+            eval_return: None,
+            files: vec![("policy.safetensors".into(), "actor".into())],
+        }
+    }
+
+    #[test]
+    fn writes_complete_folders_and_prunes_all_but_the_best() {
+        let dir = tempfile::tempdir().unwrap();
+        for step in [100, 200, 300, 400] {
+            write(dir.path(), &manifest(step), &[("policy.safetensors".into(), vec![1, 2, 3])]).unwrap();
+        }
+        let back: Manifest = serde_json::from_slice(&std::fs::read(dir.path().join("step-0000000200/manifest.json")).unwrap()).unwrap();
+        assert_eq!(back, manifest(200));
+        let gone = prune(dir.path(), 2, Some("step-0000000100")).unwrap();
+        assert_eq!(gone, ["step-0000000200"]);
+        let mut left: Vec<_> = std::fs::read_dir(dir.path()).unwrap().map(|e| e.unwrap().file_name().into_string().unwrap()).collect();
+        left.sort();
+        assert_eq!(left, ["step-0000000100", "step-0000000300", "step-0000000400"]);
+    }
+}

@@ -1,0 +1,5 @@
+//! Everything on disk under `--data-dir`: the SQLite registry, run folders and checkpoints.
+
+pub mod atomic;
+pub mod checkpoint;
+pub mod registry;
