@@ -1,1 +1,191 @@
-fn main() {}
+//! `stirl`: submit, watch and inspect training jobs, run the server, or run a
+//! job end to end on this machine (embedded mode).
+#![forbid(unsafe_code)]
+
+use anyhow::Context;
+use clap::{Parser, Subcommand};
+use std::path::PathBuf;
+use std::time::Instant;
+use stirl::{connect, progress, read_spec, state_name, status_line};
+use stirl_proto::v1::*;
+
+#[derive(Parser)]
+#[command(name = "stirl", version, about = "stirl: inverse RL training service")]
+struct Cli {
+    /// Server address.
+    #[arg(long, global = true, env = "STIRL_SERVER", default_value = "127.0.0.1:50051")]
+    server: String,
+    #[command(subcommand)]
+    command: Cmd,
+}
+
+#[derive(Subcommand)]
+enum Cmd {
+    /// Run the server until SIGINT/SIGTERM.
+    Server(stirl_server::server::ServerArgs),
+    /// Run a job on this machine: server, N local workers, live progress, summary.
+    Run {
+        spec: PathBuf,
+        /// Local worker processes to start.
+        #[arg(long, default_value_t = 2)]
+        workers: usize,
+        #[arg(long, env = "STIRL_DATA_DIR", default_value = "./stirl-data")]
+        data_dir: PathBuf,
+        /// The worker executable.
+        #[arg(long, env = "STIRL_WORKER_CMD", default_value = "stirl-worker")]
+        worker_cmd: String,
+    },
+    /// Submit a job spec (TOML).
+    Submit {
+        spec: PathBuf,
+        /// Follow the job until it ends.
+        #[arg(long)]
+        watch: bool,
+    },
+    /// Follow a job with a live progress bar until it ends.
+    Watch { job: String },
+    /// List all jobs.
+    List,
+    /// Show one job.
+    Status { job: String },
+    /// Cancel a queued or running job.
+    Cancel { job: String },
+    /// List a job's artifacts (spec, checkpoints, metrics).
+    Artifacts { job: String },
+    /// Download an artifact.
+    Download {
+        job: String,
+        name: String,
+        /// Output file (default: the artifact's file name).
+        #[arg(short, long)]
+        output: Option<PathBuf>,
+    },
+}
+
+fn main() {
+    stirl_server::init_tracing();
+    let cli = Cli::parse();
+    let runtime = tokio::runtime::Runtime::new().expect("can start the tokio runtime");
+    match runtime.block_on(run(cli)) {
+        Ok(code) => std::process::exit(code),
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            std::process::exit(1);
+        }
+    }
+}
+
+/// Maps a gRPC error to one readable line.
+fn grpc<T>(r: Result<tonic::Response<T>, tonic::Status>) -> anyhow::Result<T> {
+    r.map(|r| r.into_inner()).map_err(|s| anyhow::anyhow!(status_line(&s)))
+}
+
+fn exit_code(job: &Job) -> i32 {
+    if state_name(job) == "succeeded" { 0 } else { 1 }
+}
+
+async fn run(cli: Cli) -> anyhow::Result<i32> {
+    match cli.command {
+        Cmd::Server(args) => {
+            let server = stirl_server::server::start(&args).await?;
+            stirl_server::server::termination_signal().await;
+            server.shutdown().await;
+            Ok(0)
+        }
+        Cmd::Run { spec, workers, data_dir, worker_cmd } => run_embedded(&spec, workers, data_dir, &worker_cmd).await,
+        Cmd::Submit { spec, watch } => {
+            let spec = read_spec(&spec)?;
+            let mut client = connect(&cli.server).await?;
+            let job = grpc(client.submit_job(SubmitJobRequest { spec: Some(spec) }).await)?.job.context("server returned no job")?;
+            println!("{}", job.id);
+            if !watch {
+                return Ok(0);
+            }
+            let started = Instant::now();
+            let job = progress::watch(&mut client, &job.id).await?;
+            println!("{}", progress::summary(&job, Some(started.elapsed())));
+            Ok(exit_code(&job))
+        }
+        Cmd::Watch { job } => {
+            let mut client = connect(&cli.server).await?;
+            let job = progress::watch(&mut client, &job).await?;
+            println!("{}", progress::summary(&job, None));
+            Ok(exit_code(&job))
+        }
+        Cmd::List => {
+            let mut client = connect(&cli.server).await?;
+            let jobs = grpc(client.list_jobs(ListJobsRequest {}).await)?.jobs;
+            println!("{:<16} {:<10} {:>10} {:>10}  {:<24} REASON", "ID", "STATE", "STEPS", "BEST EVAL", "NAME");
+            for j in jobs {
+                let p = j.progress.clone().unwrap_or_default();
+                let best = j.best_eval_return.map(|b| format!("{b:.1}")).unwrap_or_else(|| "-".into());
+                println!("{:<16} {:<10} {:>10} {:>10}  {:<24} {}", j.id, state_name(&j), p.env_steps, best, j.name, j.reason);
+            }
+            Ok(0)
+        }
+        Cmd::Status { job } => {
+            let mut client = connect(&cli.server).await?;
+            let job = grpc(client.get_job(GetJobRequest { id: job }).await)?;
+            println!("{}", progress::summary(&job, None));
+            Ok(0)
+        }
+        Cmd::Cancel { job } => {
+            let mut client = connect(&cli.server).await?;
+            let job = grpc(client.cancel_job(CancelJobRequest { id: job }).await)?;
+            println!("{} {}", job.id, state_name(&job));
+            Ok(0)
+        }
+        Cmd::Artifacts { job } => {
+            let mut client = connect(&cli.server).await?;
+            for a in grpc(client.list_artifacts(ListArtifactsRequest { job_id: job }).await)?.artifacts {
+                println!("{:<12} {:>10}  {}", a.kind, a.size_bytes, a.name);
+            }
+            Ok(0)
+        }
+        Cmd::Download { job, name, output } => {
+            let mut client = connect(&cli.server).await?;
+            let out = output.unwrap_or_else(|| PathBuf::from(name.rsplit('/').next().unwrap_or(&name)));
+            let mut stream = grpc(client.download_artifact(DownloadArtifactRequest { job_id: job, name }).await)?;
+            let mut bytes = Vec::new();
+            while let Some(chunk) = stream.message().await.map_err(|s| anyhow::anyhow!(status_line(&s)))? {
+                bytes.extend_from_slice(&chunk.data);
+            }
+            stirl_server::store::atomic::write_atomic(&out, &bytes).with_context(|| format!("writing {}", out.display()))?;
+            println!("{} ({} bytes)", out.display(), bytes.len());
+            Ok(0)
+        }
+    }
+}
+
+async fn run_embedded(spec_path: &std::path::Path, workers: usize, data_dir: PathBuf, worker_cmd: &str) -> anyhow::Result<i32> {
+    anyhow::ensure!(workers >= 1, "--workers must be at least 1");
+    let spec = read_spec(spec_path)?;
+    let started = Instant::now();
+    let server = stirl_server::server::start(&stirl::embedded::server_args(data_dir.clone())).await?;
+    let addr = server.grpc_addr.to_string();
+    eprintln!("embedded server on {addr} (metrics http://{}/metrics); starting {workers} workers", server.metrics_addr.map(|a| a.to_string()).unwrap_or_default());
+    let mut local = stirl::embedded::LocalWorkers::spawn(worker_cmd, workers, &addr, &data_dir.join("logs"))?;
+    let result = async {
+        local.wait_connected(&server).await?;
+        let mut client = connect(&addr).await?;
+        let job = grpc(client.submit_job(SubmitJobRequest { spec: Some(spec) }).await)?.job.context("server returned no job")?;
+        eprintln!("job {} submitted; run folder {}", job.id, data_dir.join("runs").join(&job.id).display());
+        let id = job.id.clone();
+        let finished = tokio::select! {
+            r = progress::watch(&mut client, &id) => r?,
+            _ = stirl_server::server::termination_signal() => {
+                eprintln!("interrupted: cancelling job {id}");
+                let _ = client.cancel_job(CancelJobRequest { id: id.clone() }).await;
+                progress::watch(&mut client, &id).await?
+            }
+        };
+        anyhow::Ok(finished)
+    }
+    .await;
+    local.stop().await;
+    server.shutdown().await;
+    let job = result?;
+    println!("{}", progress::summary(&job, Some(started.elapsed())));
+    println!("  run folder   {}", data_dir.join("runs").join(&job.id).display());
+    Ok(exit_code(&job))
+}

@@ -1,0 +1,18 @@
+#!/usr/bin/env bash
+# Runs every test: Rust unit tests, the worker's pytest suite, and the
+# cross-process end-to-end tests (real server, real workers, real MuJoCo).
+# Slow checks are excluded; run them with `scripts/test.sh --slow`.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+scripts/setup.sh
+export PATH="$PWD/.venv/bin:$PATH"
+
+marker="not slow"
+if [ "${1:-}" = "--slow" ]; then marker="slow"; shift; fi
+
+echo "== cargo test"
+cargo test --workspace --quiet
+echo "== worker-py (pytest)"
+(cd worker-py && python -m pytest -q)
+echo "== end-to-end (pytest tests/, -m '$marker')"
+python -m pytest -q tests -m "$marker" "$@"

@@ -1,0 +1,123 @@
+"""Bad input gets an error naming the problem; the server and its other jobs go on."""
+
+from __future__ import annotations
+
+import queue
+import threading
+import uuid
+
+import grpc
+import numpy as np
+from conftest import EXAMPLES, cli, connected_workers, get_job, wait_for
+
+from stirl_worker.proto.stirl.v1 import jobs_pb2, worker_pb2, worker_pb2_grpc
+
+SPEC = EXAMPLES / "sac" / "inverted_pendulum.toml"
+
+
+def spec_with(tmp_path, name: str, text: str):
+    path = tmp_path / name
+    path.write_text(text)
+    return path
+
+
+def test_bad_specs_are_refused_with_the_field_named(server, start_worker, tmp_path):
+    start_worker("w0")
+    wait_for(lambda: connected_workers(server) == 1, 60, "the worker to connect")
+    good = SPEC.read_text()
+
+    unknown_env = cli(server, "submit", str(spec_with(tmp_path, "a.toml", good.replace("InvertedPendulum-v5", "InvertedPendulum-v99"))))
+    assert unknown_env.returncode == 1
+    assert "env: no connected worker can make `InvertedPendulum-v99` (similar: InvertedPendulum-v2, InvertedPendulum-v4, InvertedPendulum-v5)" in unknown_env.stderr
+
+    negative_lr = cli(server, "submit", str(spec_with(tmp_path, "b.toml", good.replace("lr = 0.001", "lr = -0.001"))))
+    assert negative_lr.returncode == 1
+    assert "invalid job spec: sac.lr: must be a positive number, got -0.001" in negative_lr.stderr
+
+    unknown_field = cli(server, "submit", str(spec_with(tmp_path, "c.toml", good.replace("[sac]", "[sac]\nlearning_rate = 0.1"))))
+    assert unknown_field.returncode == 1
+    assert "unknown field `learning_rate`" in unknown_field.stderr
+
+    # Through the gRPC API directly, the status code is INVALID_ARGUMENT.
+    try:
+        server.jobs.SubmitJob(jobs_pb2.SubmitJobRequest(spec=jobs_pb2.JobSpec(kind="rl", env="Hopper-v5", sac=jobs_pb2.SacSpec(lr=-1.0))))
+        raise AssertionError("a negative lr was accepted")
+    except grpc.RpcError as e:
+        assert e.code() == grpc.StatusCode.INVALID_ARGUMENT
+        assert e.details() == "invalid job spec: sac.lr: must be a positive number, got -1"
+
+    assert server.jobs.ListJobs(jobs_pb2.ListJobsRequest()).jobs == [], "a refused spec left a job behind"
+    assert server.alive()
+
+
+class RogueWorker:
+    """Speaks the worker protocol by hand, to send batches a real worker never would."""
+
+    def __init__(self, addr: str):
+        self.outbox: queue.Queue = queue.Queue()
+        self.inbox: queue.Queue = queue.Queue()
+        self.channel = grpc.insecure_channel(addr)
+        stub = worker_pb2_grpc.WorkerServiceStub(self.channel)
+        self.outbox.put(worker_pb2.WorkerMessage(hello=worker_pb2.Hello(
+            worker_id="rogue", incarnation=str(uuid.uuid4()), env_ids=["InvertedPendulum-v5"], protocol_version=1, max_envs=1)))
+        responses = stub.Session(iter(self.outbox.get, None))
+        threading.Thread(target=lambda: [self.inbox.put(m) for m in responses], daemon=True).start()
+        self.closed = threading.Event()
+        threading.Thread(target=self._heartbeat, daemon=True).start()
+
+    def _heartbeat(self):
+        while not self.closed.wait(0.3):
+            self.outbox.put(worker_pb2.WorkerMessage(heartbeat=worker_pb2.Heartbeat()))
+
+    def expect(self, kind: str, timeout: float = 60):
+        while True:
+            msg = self.inbox.get(timeout=timeout)
+            if msg.WhichOneof("msg") == "assign" and msg.assign.kind == worker_pb2.TASK_KIND_DESCRIBE:
+                self.outbox.put(worker_pb2.WorkerMessage(env_description=worker_pb2.EnvDescription(
+                    task_id=msg.assign.task_id, env_id="InvertedPendulum-v5", obs_dim=4, act_dim=1, act_low=[-3], act_high=[3], max_episode_steps=1000)))
+            elif msg.WhichOneof("msg") == kind:
+                return getattr(msg, kind)
+
+    def send_batch(self, assign, seq: int, obs_dim: int, obs_fill: float = 0.0):
+        n = 10
+        obs = np.full((n, obs_dim), obs_fill, "<f4")
+        self.outbox.put(worker_pb2.WorkerMessage(batch=worker_pb2.TransitionBatch(
+            task_id=assign.task_id, job_id=assign.job_id, policy_version=0, seq=seq, n=n, obs_dim=obs_dim, act_dim=1,
+            obs=obs.tobytes(), next_obs=obs.tobytes(), actions=np.zeros((n, 1), "<f4").tobytes(),
+            rewards=np.ones(n, "<f4").tobytes(), terminated=bytes(n))))
+
+    def close(self):
+        self.closed.set()
+        self.outbox.put(None)
+        self.channel.close()
+
+
+def test_bad_batches_are_refused_and_the_job_goes_on(server, start_worker, tmp_path):
+    rogue = RogueWorker(server.addr)
+    try:
+        wait_for(lambda: connected_workers(server) == 1, 30, "the rogue worker to connect")
+        spec = spec_with(tmp_path, "s.toml", SPEC.read_text().replace("total_env_steps = 30000", "total_env_steps = 3000"))
+        job_id = cli(server, "submit", str(spec)).stdout.strip()
+        assign = rogue.expect("assign")
+        while assign.kind != worker_pb2.TASK_KIND_COLLECT:
+            assign = rogue.expect("assign")
+        rogue.expect("credits")
+
+        rogue.send_batch(assign, seq=0, obs_dim=5)
+        rejected = rogue.expect("rejected")
+        assert rejected.reason == "batch observation width 5 does not match the env's obs_dim 4"
+
+        rogue.send_batch(assign, seq=0, obs_dim=4, obs_fill=float("nan"))
+        rejected = rogue.expect("rejected")
+        assert rejected.reason == "batch field `obs` holds a non-finite value (NaN or inf) in transition 0"
+
+        # Nothing of the refused batches was counted, and the job still runs: a real worker finishes it.
+        assert get_job(server, job_id).progress.env_steps == 0
+        rogue.close()
+        start_worker("w0")
+        job = wait_for(lambda: (j := get_job(server, job_id)).state == jobs_pb2.JOB_STATE_SUCCEEDED and j, 300, "the job to finish")
+        assert job.progress.env_steps >= 3000
+        assert "refused worker message" in server.log()
+        assert server.alive()
+    finally:
+        rogue.close()
