@@ -227,7 +227,7 @@ impl<'a> Learner<'a> {
             let v = self.push_policy()?;
             self.final_version = Some(v);
             self.request_eval(v);
-        } else if !done && self.steps >= self.next_eval_at && self.updates > 0 {
+        } else if self.steps < spec.total_env_steps && self.steps >= self.next_eval_at && self.updates > 0 {
             while self.next_eval_at <= self.steps {
                 self.next_eval_at += spec.eval.every_steps;
             }

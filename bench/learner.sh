@@ -1,0 +1,37 @@
+#!/usr/bin/env bash
+# Benchmark (a): stirl's SAC learner updates/s against Stable-Baselines3 2.9, at
+# Hopper-v5 shapes, on the CPU, with the same update count and thread count.
+#
+#   bash bench/learner.sh [--updates N] [--threads T] [--warmup W]
+#
+# Defaults: 2000 updates, 50 warm-up, threads = nproc (libtorch's default here).
+# Needs .bench-venv (bench/setup_venv.sh; run here when missing).
+set -euo pipefail
+
+root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
+cd "$root"
+
+updates=2000
+warmup=50
+threads="$(nproc)"
+while [[ $# -gt 0 ]]; do
+    case "$1" in
+        --updates) updates="$2"; shift 2 ;;
+        --threads) threads="$2"; shift 2 ;;
+        --warmup) warmup="$2"; shift 2 ;;
+        *) echo "usage: $0 [--updates N] [--threads T] [--warmup W]" >&2; exit 2 ;;
+    esac
+done
+
+bash bench/setup_venv.sh >&2
+cargo build --release -q -p stirl-bench >&2
+
+echo "machine: nproc=$(nproc) cpu=\"$(grep -m1 'model name' /proc/cpuinfo | cut -d: -f2- | sed 's/^ *//')\""
+
+stirl_line="$(./target/release/sac_updates --updates "$updates" --warmup "$warmup" --threads "$threads")"
+echo "$stirl_line"
+sb3_line="$(.bench-venv/bin/python bench/sb3_sac_updates.py --updates "$updates" --warmup "$warmup" --threads "$threads")"
+echo "$sb3_line"
+
+rate() { sed -n 's/.*updates_per_s=\([0-9.]*\).*/\1/p' <<<"$1"; }
+awk -v s="$(rate "$stirl_line")" -v b="$(rate "$sb3_line")" 'BEGIN { printf "ratio stirl/sb3 = %.2f\n", s / b }'
