@@ -170,7 +170,7 @@ fn on_batch(service: &Arc<Service>, session: u64, b: TransitionBatch) {
     };
     service.wake.notify_one();
     match accepted {
-        Ok(d) => accept(service, &job, d),
+        Ok(d) => accept(&job, d),
         Err(reason) => {
             service.metrics.batches_rejected.with_label_values(&["invalid"]).inc();
             reject(service, session, b.task_id, reason);
@@ -178,14 +178,13 @@ fn on_batch(service: &Arc<Service>, session: u64, b: TransitionBatch) {
     }
 }
 
-fn accept(service: &Service, job: &JobRuntime, d: crate::jobs::runtime::DecodedBatch) {
+fn accept(job: &JobRuntime, d: crate::jobs::runtime::DecodedBatch) {
     let n = d.n as u64;
     if job.to_learner(LearnerMsg::Batch(d)) {
         job.counters.received.fetch_add(n, Ordering::Relaxed);
     } else {
         tracing::debug!(job = %job.id, "dropping a batch for a stopped learner");
     }
-    let _ = service;
 }
 
 fn on_eval(service: &Arc<Service>, session: u64, r: EvalResult) {

@@ -280,4 +280,25 @@ mod tests {
             assert_eq!(err.field, field, "{toml}: {err}");
         }
     }
+
+    #[test]
+    fn every_example_spec_parses_and_validates() {
+        let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../examples");
+        let mut seen = 0;
+        let mut dirs = vec![root];
+        while let Some(dir) = dirs.pop() {
+            for entry in std::fs::read_dir(&dir).unwrap() {
+                let path = entry.unwrap().path();
+                if path.is_dir() {
+                    dirs.push(path);
+                } else if path.extension().is_some_and(|e| e == "toml") {
+                    let text = std::fs::read_to_string(&path).unwrap();
+                    let spec = parse_toml(&text).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+                    resolve(&spec).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+                    seen += 1;
+                }
+            }
+        }
+        assert!(seen >= 2, "found only {seen} example specs");
+    }
 }

@@ -6,7 +6,6 @@
 pub mod actor;
 pub mod adam;
 pub mod learner;
-
 pub mod polyak;
 pub mod replay;
 pub mod sac;
