@@ -98,6 +98,7 @@ fn handle(service: &Arc<Service>, session: u64, msg: worker_message::Msg) {
         Msg::Batch(b) => on_batch(service, session, b),
         Msg::EvalResult(r) => on_eval(service, session, r),
         Msg::TaskFailed(f) => on_task_failed(service, session, f),
+        Msg::Trajectory(t) => reject(service, session, t.task_id, format!("no trajectories task {} is pending on this worker", t.task_id)),
     }
 }
 

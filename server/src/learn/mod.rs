@@ -4,7 +4,7 @@
 //! talks to it through channels.
 
 pub mod actor;
-pub mod adam;
+pub mod optim;
 pub mod learner;
 pub mod polyak;
 pub mod replay;

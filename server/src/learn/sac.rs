@@ -8,7 +8,7 @@
 //! 4. targets: `Q' ← (1-τ) Q' + τ Q`, matched by variable name.
 
 use super::actor::Actor;
-use super::adam::{Adam, AdamConfig};
+use super::optim::{OptimConfig, Optimizer};
 use super::polyak::polyak_update;
 use super::replay::Sample;
 use super::twin_q::TwinQ;
@@ -51,9 +51,9 @@ pub struct Sac {
     pub target_vs: nn::VarStore,
     pub target: TwinQ,
     pub log_alpha: Tensor,
-    actor_opt: Adam,
-    critic_opt: Adam,
-    alpha_opt: Option<Adam>,
+    actor_opt: Optimizer,
+    critic_opt: Optimizer,
+    alpha_opt: Option<Optimizer>,
 }
 
 impl Sac {
@@ -69,11 +69,11 @@ impl Sac {
 
         let initial_alpha = config.fixed_alpha.unwrap_or(config.initial_alpha);
         let log_alpha = Tensor::from_slice(&[initial_alpha.ln() as f32]).to_device(device).set_requires_grad(config.fixed_alpha.is_none());
-        let adam = AdamConfig::with_lr(config.lr);
-        let alpha_opt = config.fixed_alpha.is_none().then(|| Adam::over([("log_alpha".to_string(), log_alpha.shallow_clone())], adam));
+        let adam = OptimConfig::adam(config.lr);
+        let alpha_opt = config.fixed_alpha.is_none().then(|| Optimizer::over([("log_alpha".to_string(), log_alpha.shallow_clone())], adam));
         Self {
-            actor_opt: Adam::new(&actor_vs, adam),
-            critic_opt: Adam::new(&critic_vs, adam),
+            actor_opt: Optimizer::new(&actor_vs, adam),
+            critic_opt: Optimizer::new(&critic_vs, adam),
             alpha_opt,
             config,
             actor_vs,

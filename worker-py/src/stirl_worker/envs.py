@@ -82,7 +82,11 @@ class EnvSlot:
     seed: int
     obs: np.ndarray | None = None  # None until the first reset
     episode_return: float = 0.0
-    episode_length: int = 0
+    episode_length: int = 0  # real env steps of the running episode
+    # Fixed-horizon COLLECT (Assign.horizon > 0): steps of the running episode, absorbing
+    # ones included, and whether the env has terminated (the episode is absorbing).
+    horizon_steps: int = 0
+    absorbing: bool = False
 
     def ensure_reset(self) -> np.ndarray:
         if self.obs is None:
@@ -95,6 +99,8 @@ class EnvSlot:
         self.obs = flat_obs(obs)
         self.episode_return = 0.0
         self.episode_length = 0
+        self.horizon_steps = 0
+        self.absorbing = False
 
 
 class EnvPool:
@@ -106,20 +112,32 @@ class EnvPool:
     def __init__(self, capacity: int = 2, max_episode_steps: int | None = None) -> None:
         self._capacity = capacity
         self._max_episode_steps = max_episode_steps  # test hook; None: the env's own limit
-        self._slots: dict[tuple[str, str], list[EnvSlot]] = {}
-        self._info: dict[tuple[str, str], EnvInfo] = {}
+        self._slots: dict[tuple[str, str, int | None], list[EnvSlot]] = {}
+        self._info: dict[tuple[str, str, int | None], EnvInfo] = {}
 
-    def make(self, env_id: str) -> tuple[gym.Env, EnvInfo]:
-        return make_env(env_id, self._max_episode_steps)
+    def make(self, env_id: str, max_episode_steps: int | None = None) -> tuple[gym.Env, EnvInfo]:
+        """make_env with `max_episode_steps` if given, else the pool's own (test) limit."""
+        steps = self._max_episode_steps if max_episode_steps is None else max_episode_steps
+        return make_env(env_id, steps)
 
-    def get(self, job_id: str, env_id: str, num_envs: int, seed: int):
-        """Returns (slots, info) with exactly num_envs slots; new env i gets seed + i."""
-        key = (job_id, env_id)
+    def get(
+        self,
+        job_id: str,
+        env_id: str,
+        num_envs: int,
+        seed: int,
+        max_episode_steps: int | None = None,
+    ):
+        """Returns (slots, info) with exactly num_envs slots; new env i gets seed + i.
+
+        Envs made with a `max_episode_steps` (a COLLECT horizon) are cached apart from
+        the others of the same job and env id."""
+        key = (job_id, env_id, max_episode_steps)
         slots = self._slots.pop(key, [])
         info = self._info.pop(key, None)
         try:
             while len(slots) < num_envs:
-                env, info = self.make(env_id)
+                env, info = self.make(env_id, max_episode_steps)
                 slots.append(EnvSlot(env, seed + len(slots)))
         except EnvError:
             for slot in slots:

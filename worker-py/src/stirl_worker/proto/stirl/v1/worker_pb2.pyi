@@ -13,26 +13,30 @@ class TaskKind(int, metaclass=_enum_type_wrapper.EnumTypeWrapper):
     TASK_KIND_DESCRIBE: _ClassVar[TaskKind]
     TASK_KIND_COLLECT: _ClassVar[TaskKind]
     TASK_KIND_EVAL: _ClassVar[TaskKind]
+    TASK_KIND_TRAJECTORIES: _ClassVar[TaskKind]
 TASK_KIND_UNSPECIFIED: TaskKind
 TASK_KIND_DESCRIBE: TaskKind
 TASK_KIND_COLLECT: TaskKind
 TASK_KIND_EVAL: TaskKind
+TASK_KIND_TRAJECTORIES: TaskKind
 
 class WorkerMessage(_message.Message):
-    __slots__ = ("hello", "heartbeat", "env_description", "batch", "eval_result", "task_failed")
+    __slots__ = ("hello", "heartbeat", "env_description", "batch", "eval_result", "task_failed", "trajectory")
     HELLO_FIELD_NUMBER: _ClassVar[int]
     HEARTBEAT_FIELD_NUMBER: _ClassVar[int]
     ENV_DESCRIPTION_FIELD_NUMBER: _ClassVar[int]
     BATCH_FIELD_NUMBER: _ClassVar[int]
     EVAL_RESULT_FIELD_NUMBER: _ClassVar[int]
     TASK_FAILED_FIELD_NUMBER: _ClassVar[int]
+    TRAJECTORY_FIELD_NUMBER: _ClassVar[int]
     hello: Hello
     heartbeat: Heartbeat
     env_description: EnvDescription
     batch: TransitionBatch
     eval_result: EvalResult
     task_failed: TaskFailed
-    def __init__(self, hello: _Optional[_Union[Hello, _Mapping]] = ..., heartbeat: _Optional[_Union[Heartbeat, _Mapping]] = ..., env_description: _Optional[_Union[EnvDescription, _Mapping]] = ..., batch: _Optional[_Union[TransitionBatch, _Mapping]] = ..., eval_result: _Optional[_Union[EvalResult, _Mapping]] = ..., task_failed: _Optional[_Union[TaskFailed, _Mapping]] = ...) -> None: ...
+    trajectory: Trajectory
+    def __init__(self, hello: _Optional[_Union[Hello, _Mapping]] = ..., heartbeat: _Optional[_Union[Heartbeat, _Mapping]] = ..., env_description: _Optional[_Union[EnvDescription, _Mapping]] = ..., batch: _Optional[_Union[TransitionBatch, _Mapping]] = ..., eval_result: _Optional[_Union[EvalResult, _Mapping]] = ..., task_failed: _Optional[_Union[TaskFailed, _Mapping]] = ..., trajectory: _Optional[_Union[Trajectory, _Mapping]] = ...) -> None: ...
 
 class ServerMessage(_message.Message):
     __slots__ = ("welcome", "assign", "credits", "policy", "stop", "rejected")
@@ -79,7 +83,7 @@ class Heartbeat(_message.Message):
     def __init__(self) -> None: ...
 
 class Assign(_message.Message):
-    __slots__ = ("task_id", "job_id", "kind", "env_id", "seed", "num_envs", "batch_steps", "episodes", "policy_version")
+    __slots__ = ("task_id", "job_id", "kind", "env_id", "seed", "num_envs", "batch_steps", "episodes", "policy_version", "horizon", "deterministic")
     TASK_ID_FIELD_NUMBER: _ClassVar[int]
     JOB_ID_FIELD_NUMBER: _ClassVar[int]
     KIND_FIELD_NUMBER: _ClassVar[int]
@@ -89,6 +93,8 @@ class Assign(_message.Message):
     BATCH_STEPS_FIELD_NUMBER: _ClassVar[int]
     EPISODES_FIELD_NUMBER: _ClassVar[int]
     POLICY_VERSION_FIELD_NUMBER: _ClassVar[int]
+    HORIZON_FIELD_NUMBER: _ClassVar[int]
+    DETERMINISTIC_FIELD_NUMBER: _ClassVar[int]
     task_id: int
     job_id: str
     kind: TaskKind
@@ -98,7 +104,9 @@ class Assign(_message.Message):
     batch_steps: int
     episodes: int
     policy_version: int
-    def __init__(self, task_id: _Optional[int] = ..., job_id: _Optional[str] = ..., kind: _Optional[_Union[TaskKind, str]] = ..., env_id: _Optional[str] = ..., seed: _Optional[int] = ..., num_envs: _Optional[int] = ..., batch_steps: _Optional[int] = ..., episodes: _Optional[int] = ..., policy_version: _Optional[int] = ...) -> None: ...
+    horizon: int
+    deterministic: bool
+    def __init__(self, task_id: _Optional[int] = ..., job_id: _Optional[str] = ..., kind: _Optional[_Union[TaskKind, str]] = ..., env_id: _Optional[str] = ..., seed: _Optional[int] = ..., num_envs: _Optional[int] = ..., batch_steps: _Optional[int] = ..., episodes: _Optional[int] = ..., policy_version: _Optional[int] = ..., horizon: _Optional[int] = ..., deterministic: _Optional[bool] = ...) -> None: ...
 
 class Credits(_message.Message):
     __slots__ = ("task_id", "batches")
@@ -197,6 +205,38 @@ class EvalResult(_message.Message):
     lengths: _containers.RepeatedScalarFieldContainer[int]
     successes: _containers.RepeatedScalarFieldContainer[bool]
     def __init__(self, task_id: _Optional[int] = ..., job_id: _Optional[str] = ..., policy_version: _Optional[int] = ..., returns: _Optional[_Iterable[float]] = ..., lengths: _Optional[_Iterable[int]] = ..., successes: _Optional[_Iterable[bool]] = ...) -> None: ...
+
+class Trajectory(_message.Message):
+    __slots__ = ("task_id", "job_id", "policy_version", "episode", "obs_dim", "act_dim", "steps", "obs", "actions", "rewards", "terminated", "length", "episode_return", "success")
+    TASK_ID_FIELD_NUMBER: _ClassVar[int]
+    JOB_ID_FIELD_NUMBER: _ClassVar[int]
+    POLICY_VERSION_FIELD_NUMBER: _ClassVar[int]
+    EPISODE_FIELD_NUMBER: _ClassVar[int]
+    OBS_DIM_FIELD_NUMBER: _ClassVar[int]
+    ACT_DIM_FIELD_NUMBER: _ClassVar[int]
+    STEPS_FIELD_NUMBER: _ClassVar[int]
+    OBS_FIELD_NUMBER: _ClassVar[int]
+    ACTIONS_FIELD_NUMBER: _ClassVar[int]
+    REWARDS_FIELD_NUMBER: _ClassVar[int]
+    TERMINATED_FIELD_NUMBER: _ClassVar[int]
+    LENGTH_FIELD_NUMBER: _ClassVar[int]
+    EPISODE_RETURN_FIELD_NUMBER: _ClassVar[int]
+    SUCCESS_FIELD_NUMBER: _ClassVar[int]
+    task_id: int
+    job_id: str
+    policy_version: int
+    episode: int
+    obs_dim: int
+    act_dim: int
+    steps: int
+    obs: bytes
+    actions: bytes
+    rewards: bytes
+    terminated: bytes
+    length: int
+    episode_return: float
+    success: bool
+    def __init__(self, task_id: _Optional[int] = ..., job_id: _Optional[str] = ..., policy_version: _Optional[int] = ..., episode: _Optional[int] = ..., obs_dim: _Optional[int] = ..., act_dim: _Optional[int] = ..., steps: _Optional[int] = ..., obs: _Optional[bytes] = ..., actions: _Optional[bytes] = ..., rewards: _Optional[bytes] = ..., terminated: _Optional[bytes] = ..., length: _Optional[int] = ..., episode_return: _Optional[float] = ..., success: _Optional[bool] = ...) -> None: ...
 
 class TaskFailed(_message.Message):
     __slots__ = ("task_id", "error")

@@ -1,0 +1,191 @@
+//! First-order optimisers with PyTorch's semantics, over named variables:
+//! Adam (Kingma & Ba, 2015), RMSProp (Tieleman & Hinton, 2012) and plain SGD.
+//!
+//! Written out rather than taken from `tch::nn::Optimizer` so that their state
+//! can be checkpointed by name next to the weights.
+
+use std::collections::BTreeMap;
+use tch::{nn::VarStore, Tensor};
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Rule {
+    Adam { beta1: f64, beta2: f64, eps: f64 },
+    /// No momentum, not centred: what `torch.optim.RMSprop` does by default.
+    RmsProp { alpha: f64, eps: f64 },
+    Sgd,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct OptimConfig {
+    pub rule: Rule,
+    pub lr: f64,
+    /// L2 penalty added to the gradient (PyTorch's `weight_decay`).
+    pub weight_decay: f64,
+}
+
+impl OptimConfig {
+    /// Adam with PyTorch's default betas and eps.
+    pub fn adam(lr: f64) -> Self {
+        Self { rule: Rule::Adam { beta1: 0.9, beta2: 0.999, eps: 1e-8 }, lr, weight_decay: 0.0 }
+    }
+
+    /// RMSProp with PyTorch's default alpha and eps.
+    pub fn rmsprop(lr: f64) -> Self {
+        Self { rule: Rule::RmsProp { alpha: 0.99, eps: 1e-8 }, lr, weight_decay: 0.0 }
+    }
+
+    pub fn sgd(lr: f64) -> Self {
+        Self { rule: Rule::Sgd, lr, weight_decay: 0.0 }
+    }
+
+    pub fn with_weight_decay(self, weight_decay: f64) -> Self {
+        Self { weight_decay, ..self }
+    }
+}
+
+struct Slot {
+    param: Tensor,
+    /// Adam's first moment; unused otherwise.
+    exp_avg: Tensor,
+    /// Adam's second moment, RMSProp's square average.
+    exp_avg_sq: Tensor,
+}
+
+pub struct Optimizer {
+    config: OptimConfig,
+    slots: BTreeMap<String, Slot>,
+    steps: u64,
+}
+
+impl Optimizer {
+    /// Optimises every variable of `vs`.
+    pub fn new(vs: &VarStore, config: OptimConfig) -> Self {
+        Self::over(vs.variables(), config)
+    }
+
+    /// Optimises the given named tensors (e.g. a lone `log_alpha`).
+    pub fn over(params: impl IntoIterator<Item = (String, Tensor)>, config: OptimConfig) -> Self {
+        let slots = params
+            .into_iter()
+            .map(|(name, param)| {
+                let slot = Slot { exp_avg: param.zeros_like(), exp_avg_sq: param.zeros_like(), param };
+                (name, slot)
+            })
+            .collect();
+        Self { config, slots, steps: 0 }
+    }
+
+    /// Backpropagates `loss` into fresh gradients and applies one step.
+    pub fn minimize(&mut self, loss: &Tensor) {
+        for slot in self.slots.values_mut() {
+            slot.param.zero_grad();
+        }
+        loss.backward();
+        self.step();
+    }
+
+    fn step(&mut self) {
+        self.steps += 1;
+        let c = self.config;
+        let t = self.steps as i32;
+        tch::no_grad(|| {
+            for slot in self.slots.values_mut() {
+                let mut grad = slot.param.grad();
+                if !grad.defined() {
+                    continue;
+                }
+                if c.weight_decay != 0.0 {
+                    grad = grad + &slot.param * c.weight_decay;
+                }
+                let delta = match c.rule {
+                    Rule::Adam { beta1, beta2, eps } => {
+                        let _ = slot.exp_avg.lerp_(&grad, 1.0 - beta1);
+                        let _ = slot.exp_avg_sq.g_mul_scalar_(beta2);
+                        let _ = slot.exp_avg_sq.addcmul_(&(&grad * (1.0 - beta2)), &grad);
+                        let denom = slot.exp_avg_sq.sqrt() / (1.0 - beta2.powi(t)).sqrt() + eps;
+                        &slot.exp_avg / denom * (-c.lr / (1.0 - beta1.powi(t)))
+                    }
+                    Rule::RmsProp { alpha, eps } => {
+                        let _ = slot.exp_avg_sq.g_mul_scalar_(alpha);
+                        let _ = slot.exp_avg_sq.addcmul_(&(&grad * (1.0 - alpha)), &grad);
+                        &grad / (slot.exp_avg_sq.sqrt() + eps) * (-c.lr)
+                    }
+                    Rule::Sgd => grad * (-c.lr),
+                };
+                let _ = slot.param.g_add_(&delta);
+            }
+        });
+    }
+
+    /// The optimiser's state, named `<param>.exp_avg` / `<param>.exp_avg_sq`, for checkpoints.
+    pub fn state(&self) -> Vec<(String, Tensor)> {
+        self.slots
+            .iter()
+            .flat_map(|(name, s)| {
+                [(format!("{name}.exp_avg"), s.exp_avg.shallow_clone()), (format!("{name}.exp_avg_sq"), s.exp_avg_sq.shallow_clone())]
+            })
+            .collect()
+    }
+
+    pub fn steps(&self) -> u64 {
+        self.steps
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use tch::Kind;
+
+    /// Runs two steps on f(x) = sum(x^2) from x = (1, -2); `reference` is the same
+    /// update written out by hand on (x, gradient, step).
+    fn two_steps(config: OptimConfig, mut reference: impl FnMut(&mut [f64; 2], [f64; 2], i32)) {
+        let x = Tensor::from_slice(&[1.0f32, -2.0]).set_requires_grad(true);
+        let mut opt = Optimizer::over([("x".to_string(), x.shallow_clone())], config);
+        let mut want = [1.0f64, -2.0];
+        for t in 1..=2 {
+            opt.minimize(&(&x * &x).sum(Kind::Float));
+            let g = [2.0 * want[0], 2.0 * want[1]];
+            reference(&mut want, g, t);
+        }
+        let got = Vec::<f32>::try_from(&x).unwrap();
+        for i in 0..2 {
+            assert!((got[i] as f64 - want[i]).abs() < 1e-5, "{config:?}: x[{i}] = {}, want {}", got[i], want[i]);
+        }
+        assert_eq!(opt.steps(), 2);
+    }
+
+    #[test]
+    fn adam_matches_hand_computed_steps() {
+        let (mut m, mut v) = ([0.0f64; 2], [0.0f64; 2]);
+        two_steps(OptimConfig::adam(0.1), |x, g, t| {
+            for i in 0..2 {
+                m[i] = 0.9 * m[i] + 0.1 * g[i];
+                v[i] = 0.999 * v[i] + 0.001 * g[i] * g[i];
+                let (mhat, vhat) = (m[i] / (1.0 - 0.9f64.powi(t)), v[i] / (1.0 - 0.999f64.powi(t)));
+                x[i] -= 0.1 * mhat / (vhat.sqrt() + 1e-8);
+            }
+        });
+    }
+
+    #[test]
+    fn rmsprop_with_weight_decay_matches_hand_computed_steps() {
+        let mut sq = [0.0f64; 2];
+        two_steps(OptimConfig::rmsprop(0.01).with_weight_decay(0.5), |x, g, _| {
+            for i in 0..2 {
+                let g = g[i] + 0.5 * x[i];
+                sq[i] = 0.99 * sq[i] + 0.01 * g * g;
+                x[i] -= 0.01 * g / (sq[i].sqrt() + 1e-8);
+            }
+        });
+    }
+
+    #[test]
+    fn sgd_matches_hand_computed_steps() {
+        two_steps(OptimConfig::sgd(0.1), |x, g, _| {
+            for i in 0..2 {
+                x[i] -= 0.1 * g[i];
+            }
+        });
+    }
+}
