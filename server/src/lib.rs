@@ -2,6 +2,7 @@
 #![forbid(unsafe_code)]
 
 pub mod api;
+pub mod irl;
 pub mod jobs;
 pub mod learn;
 pub mod metrics;

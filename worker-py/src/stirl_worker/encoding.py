@@ -1,7 +1,8 @@
-"""Collected transitions -> TransitionBatch messages, split to fit the message-size limit.
+"""Collected transitions -> TransitionBatch messages, split to fit the message-size limit;
+fixed-horizon episodes -> Trajectory messages (never split).
 
-Each message carries `n` whole transitions (rows) and the episodes that ended on one of
-its rows. One credit is one logical batch of `batch_steps` transitions; when that does not
+Each TransitionBatch carries `n` whole transitions (rows) and the episodes that ended on one
+of its rows. One credit is one logical batch of `batch_steps` transitions; when that does not
 fit one message it is sent as several messages with consecutive `seq` numbers.
 """
 
@@ -49,6 +50,14 @@ def message_limit(server_max_bytes: int) -> int:
     if server_max_bytes <= 0:
         return BATCH_MAX_MESSAGE_BYTES
     return min(BATCH_MAX_MESSAGE_BYTES, server_max_bytes)
+
+
+def trajectory_limit(server_max_bytes: int) -> int:
+    """Largest Trajectory message: the server's limit, capped at the channel's (8 MiB, also
+    what is used when the server states none)."""
+    if server_max_bytes <= 0:
+        return CHANNEL_MAX_MESSAGE_BYTES
+    return min(CHANNEL_MAX_MESSAGE_BYTES, server_max_bytes)
 
 
 def row_bytes(obs_dim: int, act_dim: int) -> int:
@@ -135,4 +144,86 @@ def decode_batch(msg: worker_pb2.TransitionBatch) -> RawBatch:
         episodes=[
             (-1, r, ln) for r, ln in zip(msg.episode_returns, msg.episode_lengths, strict=True)
         ],
+    )
+
+
+@dataclass
+class RawTrajectory:
+    """One fixed-horizon episode of T steps: obs [T + 1, obs_dim] (s_0 .. s_T), actions
+    [T, act_dim] in [-1, 1], rewards [T], terminated bool [T]; `length` real steps."""
+
+    obs: np.ndarray
+    actions: np.ndarray
+    rewards: np.ndarray
+    terminated: np.ndarray
+    length: int
+    episode_return: float
+    success: bool | None = None
+
+    @property
+    def steps(self) -> int:
+        return int(self.rewards.shape[0])
+
+
+def encode_trajectory(
+    traj: RawTrajectory, *, task_id: int, job_id: str, policy_version: int, episode: int
+) -> worker_pb2.Trajectory:
+    msg = worker_pb2.Trajectory(
+        task_id=task_id,
+        job_id=job_id,
+        policy_version=policy_version,
+        episode=episode,
+        obs_dim=traj.obs.shape[1],
+        act_dim=traj.actions.shape[1],
+        steps=traj.steps,
+        obs=f32(traj.obs),
+        actions=f32(traj.actions),
+        rewards=f32(traj.rewards),
+        terminated=np.asarray(traj.terminated, dtype=np.uint8).tobytes(),
+        length=traj.length,
+        episode_return=traj.episode_return,
+    )
+    if traj.success is not None:
+        msg.success = traj.success
+    return msg
+
+
+def trajectory_message_bytes(
+    steps: int,
+    obs_dim: int,
+    act_dim: int,
+    *,
+    task_id: int,
+    job_id: str,
+    policy_version: int,
+    episode: int,
+) -> int:
+    """Upper bound on the wire size of one such Trajectory inside its WorkerMessage (every
+    optional field present, length = steps, a nonzero return)."""
+    probe = RawTrajectory(
+        obs=np.zeros((steps + 1, obs_dim), np.float32),
+        actions=np.zeros((steps, act_dim), np.float32),
+        rewards=np.zeros(steps, np.float32),
+        terminated=np.zeros(steps, bool),
+        length=steps,
+        episode_return=1.0,
+        success=True,
+    )
+    msg = encode_trajectory(
+        probe, task_id=task_id, job_id=job_id, policy_version=policy_version, episode=episode
+    )
+    return worker_pb2.WorkerMessage(trajectory=msg).ByteSize()
+
+
+def decode_trajectory(msg: worker_pb2.Trajectory) -> RawTrajectory:
+    """The inverse of encode_trajectory (arrays as float32)."""
+    t, od, ad = msg.steps, msg.obs_dim, msg.act_dim
+    return RawTrajectory(
+        obs=np.frombuffer(msg.obs, dtype="<f4").reshape(t + 1, od),
+        actions=np.frombuffer(msg.actions, dtype="<f4").reshape(t, ad),
+        rewards=np.frombuffer(msg.rewards, dtype="<f4").reshape(t),
+        terminated=np.frombuffer(msg.terminated, dtype=np.uint8).reshape(t).astype(bool),
+        length=msg.length,
+        episode_return=msg.episode_return,
+        success=msg.success if msg.HasField("success") else None,
     )

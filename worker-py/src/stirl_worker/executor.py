@@ -1,7 +1,8 @@
-"""The task thread: runs DESCRIBE, EVAL and COLLECT work in priority order.
+"""The task thread: runs DESCRIBE, EVAL, TRAJECTORIES and COLLECT work in priority order.
 
-Order of work: describes first, then a queued eval whose policy is available, then one
-collect batch per credit. So evals run between collect batches, never inside one.
+Order of work: describes first, then the oldest queued eval or trajectories task once its
+policy is available (FIFO among the two kinds), then one collect batch per credit. So evals
+and trajectories run between collect batches, never inside one.
 """
 
 from __future__ import annotations
@@ -14,9 +15,16 @@ from collections.abc import Callable
 
 from stirl_worker.encoding import EncodingError, encode_batch
 from stirl_worker.envs import EnvError, EnvPool
-from stirl_worker.policy import PolicyError, PolicyStore
+from stirl_worker.policy import Policy, PolicyError, PolicyStore
 from stirl_worker.proto.stirl.v1 import worker_pb2
-from stirl_worker.tasks import Cancelled, CollectTask, describe, run_eval
+from stirl_worker.tasks import (
+    Cancelled,
+    CollectTask,
+    check_trajectories,
+    describe,
+    run_eval,
+    run_trajectories,
+)
 
 log = logging.getLogger(__name__)
 
@@ -35,17 +43,20 @@ class Executor:
         *,
         max_envs: int,
         max_message_bytes: int,
+        trajectory_max_bytes: int | None = None,
         eval_policy_wait_s: float = 5.0,
     ) -> None:
         self._send = send
         self._pool = pool
         self._policies = policies
         self._max_envs = max(1, max_envs)
-        self._max_bytes = max_message_bytes
+        self._max_bytes = max_message_bytes  # per TransitionBatch
+        self._traj_max_bytes = trajectory_max_bytes or max_message_bytes  # per Trajectory
         self._eval_wait = eval_policy_wait_s
         self._cond = threading.Condition()
         self._describes: deque[worker_pb2.Assign] = deque()
-        self._evals: deque[tuple[worker_pb2.Assign, float]] = deque()
+        # EVAL and TRAJECTORIES tasks in arrival order, with their policy wait deadline.
+        self._queued: deque[tuple[worker_pb2.Assign, float]] = deque()
         self._pending_collect: worker_pb2.Assign | None = None
         self._collect: CollectTask | None = None
         self._current_collect: int | None = None  # task id of the current COLLECT
@@ -71,8 +82,14 @@ class Executor:
         with self._cond:
             if a.kind == KIND.TASK_KIND_DESCRIBE:
                 self._describes.append(a)
-            elif a.kind == KIND.TASK_KIND_EVAL:
-                self._evals.append((a, time.monotonic() + self._eval_wait))
+            elif a.kind in (KIND.TASK_KIND_EVAL, KIND.TASK_KIND_TRAJECTORIES):
+                if a.kind == KIND.TASK_KIND_TRAJECTORIES:
+                    try:
+                        check_trajectories(a)
+                    except ValueError as e:
+                        self._fail(a.task_id, str(e))
+                        return
+                self._queued.append((a, time.monotonic() + self._eval_wait))
             elif a.kind == KIND.TASK_KIND_COLLECT:
                 if self._current_collect is not None:
                     log.info("collect task %d replaced by %d", self._current_collect, a.task_id)
@@ -94,7 +111,7 @@ class Executor:
             self._cond.notify_all()
 
     def wake(self) -> None:
-        """A policy arrived: a waiting eval may be able to run now."""
+        """A policy arrived: a waiting eval or trajectories task may be able to run now."""
         with self._cond:
             self._cond.notify_all()
 
@@ -116,12 +133,16 @@ class Executor:
             a, self._pending_collect = self._pending_collect, None
             return ("setup", a), None
         wait = 1.0
-        if self._evals:
-            a, deadline = self._evals[0]
-            policy = self._policies.at_least(a.job_id, a.policy_version)
+        if self._queued:
+            a, deadline = self._queued[0]
+            trajectories = a.kind == KIND.TASK_KIND_TRAJECTORIES
+            if trajectories and a.policy_version == 0:
+                policy = Policy(a.job_id, 0, None)  # a random-policy dataset
+            else:
+                policy = self._policies.at_least(a.job_id, a.policy_version)
             if policy is not None or time.monotonic() >= deadline:
-                self._evals.popleft()
-                return ("eval", a, policy), None
+                self._queued.popleft()
+                return ("trajectories" if trajectories else "eval", a, policy), None
             wait = min(wait, max(0.0, deadline - time.monotonic()))
         task = self._collect
         if task is not None and self._credits > 0 and task.task_id == self._current_collect:
@@ -208,13 +229,17 @@ class Executor:
             len(raw.episodes),
         )
 
-    def _do_eval(self, a: worker_pb2.Assign, policy) -> None:
+    def _require(self, a: worker_pb2.Assign, policy: Policy | None) -> Policy:
         if policy is None:
             latest = self._policies.latest(a.job_id)
             raise LookupError(
                 f"policy version {a.policy_version} of job {a.job_id} did not arrive within "
                 f"{self._eval_wait:g} s (latest held: {latest.version})"
             )
+        return policy
+
+    def _do_eval(self, a: worker_pb2.Assign, policy) -> None:
+        policy = self._require(a, policy)
         result = run_eval(a, policy, lambda: self._closed, self._max_envs, self._pool.make)
         mean = sum(result.returns) / len(result.returns) if result.returns else float("nan")
         log.info(
@@ -226,3 +251,24 @@ class Executor:
             mean,
         )
         self._send(worker_pb2.WorkerMessage(eval_result=result))
+
+    def _do_trajectories(self, a: worker_pb2.Assign, policy) -> None:
+        policy = self._require(a, policy)
+        returns = []
+        for msg in run_trajectories(
+            a, policy, lambda: self._closed, self._traj_max_bytes, self._pool.make
+        ):
+            self._send(worker_pb2.WorkerMessage(trajectory=msg))
+            returns.append(msg.episode_return)
+        mean = sum(returns) / len(returns) if returns else float("nan")
+        log.info(
+            "trajectories task %d: job %s policy v%d (%s), %d episodes of %d steps, "
+            "mean return %.2f",
+            a.task_id,
+            a.job_id,
+            policy.version,
+            "deterministic" if a.deterministic else "stochastic",
+            len(returns),
+            a.horizon,
+            mean,
+        )

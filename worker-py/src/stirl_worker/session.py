@@ -12,7 +12,7 @@ from dataclasses import dataclass
 import grpc
 
 from stirl_worker import PROTOCOL_VERSION
-from stirl_worker.encoding import CHANNEL_MAX_MESSAGE_BYTES, message_limit
+from stirl_worker.encoding import CHANNEL_MAX_MESSAGE_BYTES, message_limit, trajectory_limit
 from stirl_worker.envs import EnvPool
 from stirl_worker.executor import Executor
 from stirl_worker.policy import PolicyError, PolicyStore
@@ -152,6 +152,7 @@ class Session:
                 self._policies,
                 max_envs=self._identity.max_envs,
                 max_message_bytes=max_bytes,
+                trajectory_max_bytes=trajectory_limit(welcome.max_message_bytes),
                 eval_policy_wait_s=self._eval_wait,
             )
             executor.start()

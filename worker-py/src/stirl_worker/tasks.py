@@ -1,14 +1,37 @@
-"""Executing the three task kinds: DESCRIBE, COLLECT (one batch per credit) and EVAL."""
+"""Executing the task kinds: DESCRIBE, COLLECT (one batch per credit), EVAL and
+TRAJECTORIES (one Trajectory message per fixed-horizon episode).
+
+Fixed horizon (Assign.horizon = T > 0, COLLECT and TRAJECTORIES): envs are made with
+max_episode_steps = T and every episode lasts exactly T steps. When the env terminates at
+a step t < T, the episode goes on in an absorbing state without stepping the env: each
+further step repeats the terminal observation as obs and next_obs, with the action the
+policy chooses for it, reward 0 and terminated = 1. After step T the episode ends by
+truncation and the env is reset.
+"""
 
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 
 import numpy as np
 
-from stirl_worker.encoding import RawBatch
-from stirl_worker.envs import EnvInfo, EnvPool, EnvSlot, flat_obs, make_env, rescale_action
+from stirl_worker.encoding import (
+    EncodingError,
+    RawBatch,
+    RawTrajectory,
+    encode_trajectory,
+    trajectory_message_bytes,
+)
+from stirl_worker.envs import (
+    EnvError,
+    EnvInfo,
+    EnvPool,
+    EnvSlot,
+    flat_obs,
+    make_env,
+    rescale_action,
+)
 from stirl_worker.policy import Policy
 from stirl_worker.proto.stirl.v1 import worker_pb2
 
@@ -59,8 +82,11 @@ class CollectTask:
         if assign.batch_steps == 0:
             raise ValueError(f"COLLECT task {assign.task_id} has batch_steps = 0")
         self.assign = assign
+        self.horizon = assign.horizon  # 0: the env's own episode ends
         self.num_envs = max(1, min(assign.num_envs or 1, max_envs))
-        self.slots, self.info = pool.get(assign.job_id, assign.env_id, self.num_envs, assign.seed)
+        self.slots, self.info = pool.get(
+            assign.job_id, assign.env_id, self.num_envs, assign.seed, self.horizon or None
+        )
         self.rng = np.random.default_rng(assign.seed)
         self.next_seq = 0
 
@@ -92,20 +118,42 @@ class CollectTask:
             for slot, a in zip(active, chosen, strict=True):
                 obs[row] = slot.obs
                 actions[row] = a
-                step_obs, reward, term, trunc, _ = slot.env.step(
-                    _env_action(slot.env, self.info, a)
-                )
-                nxt = flat_obs(step_obs)
-                next_obs[row], rewards[row], terminated[row] = nxt, reward, bool(term)
-                slot.episode_return += float(reward)
-                slot.episode_length += 1
-                if term or trunc:
+                if self.horizon:
+                    ended = self._step_fixed_horizon(slot, a, row, next_obs, rewards, terminated)
+                else:
+                    ended = self._step(slot, a, row, next_obs, rewards, terminated)
+                if ended:
                     episodes.append((row, slot.episode_return, slot.episode_length))
                     slot.reset()
-                else:
-                    slot.obs = nxt
                 row += 1
         return RawBatch(obs, actions, rewards, next_obs, terminated, episodes)
+
+    def _step(self, slot: EnvSlot, a, row, next_obs, rewards, terminated) -> bool:
+        """One env step into `row`; True when the episode ended (terminated or truncated)."""
+        step_obs, reward, term, trunc, _ = slot.env.step(_env_action(slot.env, self.info, a))
+        nxt = flat_obs(step_obs)
+        next_obs[row], rewards[row], terminated[row] = nxt, reward, bool(term)
+        slot.episode_return += float(reward)
+        slot.episode_length += 1
+        slot.horizon_steps += 1
+        slot.obs = nxt
+        return bool(term or trunc)
+
+    def _step_fixed_horizon(self, slot: EnvSlot, a, row, next_obs, rewards, terminated) -> bool:
+        """One step of a fixed-horizon episode: an env step, or an absorbing one after the
+        env terminated. True when the episode ended (after `horizon` steps, or on an
+        env-side truncation before that, which the worker cannot continue)."""
+        if slot.absorbing:
+            next_obs[row], rewards[row], terminated[row] = slot.obs, 0.0, True
+            slot.horizon_steps += 1
+            return slot.horizon_steps >= self.horizon
+        ended = self._step(slot, a, row, next_obs, rewards, terminated)
+        if slot.horizon_steps >= self.horizon:
+            return True
+        if terminated[row]:
+            slot.absorbing = True  # slot.obs is the terminal observation
+            return False
+        return ended
 
 
 def run_eval(
@@ -170,3 +218,114 @@ def run_eval(
         lengths=lengths,
         successes=[bool(s) for s in successes] if reported else [],
     )
+
+
+def check_trajectories(assign: worker_pb2.Assign) -> None:
+    """Raises ValueError for a TRAJECTORIES assignment that cannot run."""
+    if assign.horizon == 0:
+        raise ValueError(
+            f"TRAJECTORIES task {assign.task_id} has horizon = 0; it needs the episode "
+            "length T (horizon > 0)"
+        )
+
+
+def run_trajectories(
+    assign: worker_pb2.Assign,
+    policy: Policy,
+    should_stop: ShouldStop,
+    max_bytes: int,
+    make=make_env,
+) -> Iterator[worker_pb2.Trajectory]:
+    """Runs `episodes` fixed-horizon episodes (seeds seed + k), one after the other on one
+    env made with max_episode_steps = horizon, and yields one Trajectory per episode.
+
+    Actions are tanh(mu) when `assign.deterministic`, else sampled with a numpy Generator
+    seeded with the task seed; uniform in [-1, 1] for version 0. Raises EncodingError
+    before stepping anything when one Trajectory would not fit in `max_bytes`.
+    """
+    check_trajectories(assign)
+    horizon = assign.horizon
+    env, info = make(assign.env_id, horizon)
+    try:
+        if policy.actor is not None:
+            policy.actor.check_dims(info.obs_dim, info.act_dim, assign.env_id)
+        size = trajectory_message_bytes(
+            horizon,
+            info.obs_dim,
+            info.act_dim,
+            task_id=assign.task_id,
+            job_id=assign.job_id,
+            policy_version=policy.version,
+            episode=max(0, assign.episodes - 1),
+        )
+        if size > max_bytes:
+            raise EncodingError(
+                f"one Trajectory of {assign.env_id} (horizon {horizon}, obs_dim "
+                f"{info.obs_dim}, act_dim {info.act_dim}) takes up to {size} bytes, over the "
+                f"{max_bytes}-byte message limit"
+            )
+        rng = np.random.default_rng(assign.seed)
+        for k in range(assign.episodes):
+            traj = _fixed_horizon_episode(
+                env, info, policy, rng, assign.seed + k, horizon, assign.deterministic, should_stop
+            )
+            msg = encode_trajectory(
+                traj,
+                task_id=assign.task_id,
+                job_id=assign.job_id,
+                policy_version=policy.version,
+                episode=k,
+            )
+            size = worker_pb2.WorkerMessage(trajectory=msg).ByteSize()
+            if size > max_bytes:  # not expected after the bound above
+                raise EncodingError(
+                    f"Trajectory {k} takes {size} bytes, over the {max_bytes}-byte message limit"
+                )
+            yield msg
+    finally:
+        env.close()
+
+
+def _fixed_horizon_episode(
+    env,
+    info: EnvInfo,
+    policy: Policy,
+    rng: np.random.Generator,
+    seed: int,
+    horizon: int,
+    deterministic: bool,
+    should_stop: ShouldStop,
+) -> RawTrajectory:
+    od, ad = info.obs_dim, info.act_dim
+    obs = np.empty((horizon + 1, od), np.float32)
+    actions = np.empty((horizon, ad), np.float32)
+    rewards = np.zeros(horizon, np.float32)
+    terminated = np.zeros(horizon, bool)
+    first, _ = env.reset(seed=seed)
+    current = flat_obs(first)
+    obs[0] = current
+    length, episode_return, success = 0, 0.0, None
+    absorbing = False
+    for t in range(horizon):
+        if should_stop():
+            raise Cancelled()
+        a = choose_actions(policy, current[None], ad, rng, deterministic)[0]
+        actions[t] = a
+        if not absorbing:
+            step_obs, reward, term, trunc, step_info = env.step(_env_action(env, info, a))
+            current = flat_obs(step_obs)
+            rewards[t] = reward
+            episode_return += float(reward)
+            length += 1
+            absorbing = bool(term)
+            last_real = absorbing or t == horizon - 1
+            if trunc and not last_real:
+                raise EnvError(
+                    f"env {info.env_id!r} truncated its episode after {length} steps, before "
+                    f"the horizon {horizon}"
+                )
+            if last_real and "is_success" in step_info:
+                success = bool(np.asarray(step_info["is_success"]).item())
+        terminated[t] = absorbing
+        obs[t + 1] = current
+    return RawTrajectory(obs, actions, rewards, terminated, length, episode_return, success)

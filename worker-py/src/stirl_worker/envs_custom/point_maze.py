@@ -8,7 +8,7 @@ frictionless (condim 1), so the point slides along walls instead of sticking to 
 Dynamics per axis: m·v' = gear·u - damping·v, so full force gives a terminal speed of
 gear/damping = 0.45 per second with time constant m/damping = 0.2 s. One env step is
 FRAME_SKIP × TIMESTEP = 0.05 s, so full force crosses the arena (y 0.1 → 0.9) in about
-40 steps (38 measured; see tests/test_custom_envs.py).
+40 steps (40 measured; see tests/test_custom_envs.py).
 """
 
 from __future__ import annotations
@@ -30,11 +30,11 @@ _WALL_HALF_Z = 0.05  # boxes are 2-D in effect; the point moves in the plane z =
 
 
 def _box(name: str, rect: tuple[float, float, float, float], rgba: str) -> str:
-    x0, y0, x1, y1 = rect
+    x0, y0, x1, y1 = (float(v) for v in rect)
     cx, cy, hx, hy = (x0 + x1) / 2, (y0 + y1) / 2, (x1 - x0) / 2, (y1 - y0) / 2
     return (
-        f'<geom name="{name}" type="box" pos="{cx:.6f} {cy:.6f} 0" '
-        f'size="{hx:.6f} {hy:.6f} {_WALL_HALF_Z}" rgba="{rgba}"/>'
+        f'<geom name="{name}" type="box" pos="{cx!r} {cy!r} 0" '
+        f'size="{hx!r} {hy!r} {_WALL_HALF_Z}" rgba="{rgba}"/>'
     )
 
 
@@ -79,7 +79,10 @@ class PointMazeEnv(Env):
     is True while the point is within `layout.goal_radius` of the goal, on reset and every step.
     """
 
-    metadata = {"render_modes": ["rgb_array"], "render_fps": int(round(1 / (TIMESTEP * FRAME_SKIP)))}
+    metadata = {
+        "render_modes": ["rgb_array"],
+        "render_fps": int(round(1 / (TIMESTEP * FRAME_SKIP))),
+    }
 
     def __init__(
         self,

@@ -1,0 +1,114 @@
+//! The IRL networks, exactly as f-IRL defines them (ALGORITHMS.md §4.1, §6).
+
+use tch::{nn, Tensor};
+
+/// Bound of the learned reward and of the discriminator logits.
+pub const OUTPUT_CLAMP: f64 = 10.0;
+
+/// `r_θ(s)`: `Linear(d,h)` (no activation), `Linear(h,h)` + ReLU, `Linear(h,1)`,
+/// clamped to ±10. `h` is 64, or 128 for Ant.
+pub struct RewardNet {
+    fc1: nn::Linear,
+    fc2: nn::Linear,
+    fc3: nn::Linear,
+}
+
+impl RewardNet {
+    pub fn new(root: &nn::Path, obs_dim: i64, hidden: i64) -> Self {
+        Self {
+            fc1: nn::linear(root / "fc1", obs_dim, hidden, Default::default()),
+            fc2: nn::linear(root / "fc2", hidden, hidden, Default::default()),
+            fc3: nn::linear(root / "fc3", hidden, 1, Default::default()),
+        }
+    }
+
+    /// Rewards of `[.., d]` states, shape `[..]`.
+    pub fn forward(&self, obs: &Tensor) -> Tensor {
+        obs.apply(&self.fc1).apply(&self.fc2).relu().apply(&self.fc3).squeeze_dim(-1).clamp(-OUTPUT_CLAMP, OUTPUT_CLAMP)
+    }
+}
+
+/// f-IRL's "ResNet" MLP: `Linear(d,w)`, then `blocks-1` residual units
+/// `x + tanh(Linear(x))`, then `Linear(w,1)`. Used unclamped as the Wasserstein
+/// critic `c_φ` and clamped to ±10 as a discriminator logit.
+pub struct ResNet {
+    input: nn::Linear,
+    blocks: Vec<nn::Linear>,
+    output: nn::Linear,
+    clamp: Option<f64>,
+}
+
+impl ResNet {
+    pub fn new(root: &nn::Path, obs_dim: i64, width: i64, blocks: usize, clamp: Option<f64>) -> Self {
+        Self {
+            input: nn::linear(root / "input", obs_dim, width, Default::default()),
+            blocks: (0..blocks.saturating_sub(1)).map(|i| nn::linear(root / "blocks" / i, width, width, Default::default())).collect(),
+            output: nn::linear(root / "output", width, 1, Default::default()),
+            clamp,
+        }
+    }
+
+    /// Scores of `[.., d]` states, shape `[..]`.
+    pub fn forward(&self, obs: &Tensor) -> Tensor {
+        let x = self.blocks.iter().fold(obs.apply(&self.input), |x, b| &x + x.apply(b).tanh());
+        let out = x.apply(&self.output).squeeze_dim(-1);
+        match self.clamp {
+            Some(c) => out.clamp(-c, c),
+            None => out,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use tch::{Device, Kind};
+
+    fn set(vs: &nn::VarStore, name: &str, values: &[f32], shape: &[i64]) {
+        let mut var = vs.variables()[name].shallow_clone();
+        tch::no_grad(|| var.copy_(&Tensor::from_slice(values).view(shape)));
+    }
+
+    #[test]
+    fn reward_net_matches_a_hand_computed_value() {
+        let vs = nn::VarStore::new(Device::Cpu);
+        let r = RewardNet::new(&vs.root(), 2, 2);
+        // fc1: identity, fc2: [[1, -1], [0, 2]] + b (0, -1), fc3: (1, 1) + 0.5.
+        set(&vs, "fc1.weight", &[1.0, 0.0, 0.0, 1.0], &[2, 2]);
+        set(&vs, "fc1.bias", &[0.0, 0.0], &[2]);
+        set(&vs, "fc2.weight", &[1.0, -1.0, 0.0, 2.0], &[2, 2]);
+        set(&vs, "fc2.bias", &[0.0, -1.0], &[2]);
+        set(&vs, "fc3.weight", &[1.0, 1.0], &[1, 2]);
+        set(&vs, "fc3.bias", &[0.5], &[1]);
+        // s = (3, 1): h2 = relu((3-1, 2-1)) = (2, 1); r = 2 + 1 + 0.5 = 3.5. s = (100, 0): clamps to 10.
+        let out = r.forward(&Tensor::from_slice(&[3.0f32, 1.0, 100.0, 0.0]).view([2, 2]));
+        assert_eq!(Vec::<f32>::try_from(&out).unwrap(), [3.5, 10.0]);
+    }
+
+    #[test]
+    fn resnet_has_blocks_minus_one_residual_units() {
+        let vs = nn::VarStore::new(Device::Cpu);
+        let net = ResNet::new(&vs.root(), 4, 8, 3, None);
+        let mut names: Vec<_> = vs.variables().into_keys().collect();
+        names.sort();
+        assert_eq!(names, ["blocks.0.bias", "blocks.0.weight", "blocks.1.bias", "blocks.1.weight", "input.bias", "input.weight", "output.bias", "output.weight"]);
+        let x = Tensor::randn([5, 4], (Kind::Float, Device::Cpu));
+        assert_eq!(net.forward(&x).size(), [5]);
+    }
+
+    #[test]
+    fn resnet_residual_unit_matches_hand_value() {
+        let vs = nn::VarStore::new(Device::Cpu);
+        let net = ResNet::new(&vs.root(), 1, 1, 2, Some(10.0));
+        set(&vs, "input.weight", &[2.0], &[1, 1]);
+        set(&vs, "input.bias", &[0.0], &[1]);
+        set(&vs, "blocks.0.weight", &[1.0], &[1, 1]);
+        set(&vs, "blocks.0.bias", &[0.0], &[1]);
+        set(&vs, "output.weight", &[3.0], &[1, 1]);
+        set(&vs, "output.bias", &[1.0], &[1]);
+        // x = 2s; x + tanh(x); out = 3 (x + tanh x) + 1. For s = 0.5: 3 (1 + tanh 1) + 1.
+        let got = f64::try_from(net.forward(&Tensor::from_slice(&[0.5f32]).view([1, 1])).squeeze()).unwrap();
+        let want = 3.0 * (1.0 + 1f64.tanh()) + 1.0;
+        assert!((got - want).abs() < 1e-5, "{got} vs {want}");
+    }
+}
