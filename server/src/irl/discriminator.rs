@@ -2,7 +2,7 @@
 //! replay-based ones of f-MAX-RKL and GAIL (§5). Expert label 1, agent label 0,
 //! so at the optimum the logit is `ℓ(s) ≈ log ρE(s)/ρθ(s)`.
 
-use tch::{Kind, Tensor};
+use tch::Tensor;
 
 /// Mean binary cross-entropy over both samples, from logits.
 pub fn bce_loss(expert_logits: &Tensor, agent_logits: &Tensor) -> Tensor {
@@ -52,7 +52,7 @@ mod tests {
     use super::*;
     use crate::irl::nets::ResNet;
     use crate::learn::optim::{OptimConfig, Optimizer};
-    use tch::{nn, Device};
+    use tch::{nn, Device, Kind};
 
     fn t(v: &[f32]) -> Tensor {
         Tensor::from_slice(v)
