@@ -26,7 +26,9 @@ done
 bash bench/setup_venv.sh >&2
 cargo build --release -q -p stirl-bench >&2
 
-echo "machine: nproc=$(nproc) cpu=\"$(grep -m1 'model name' /proc/cpuinfo | cut -d: -f2- | sed 's/^ *//')\""
+echo "machine: nproc=$(nproc) cpu=\"$(grep -m1 'model name' /proc/cpuinfo | cut -d: -f2- | sed 's/^ *//')\" loadavg=$(cut -d' ' -f1 /proc/loadavg)"
+# With every core busy, OpenMP's spinning barriers make other load ruinous
+# (10x slower runs): benchmark on an otherwise idle machine, and look at loadavg.
 
 stirl_line="$(./target/release/sac_updates --updates "$updates" --warmup "$warmup" --threads "$threads")"
 echo "$stirl_line"

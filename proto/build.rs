@@ -25,6 +25,10 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         .message_attribute(".stirl.v1.RolloutSpec", SERDE)
         .message_attribute(".stirl.v1.EvalSpec", SERDE)
         .message_attribute(".stirl.v1.LearnerSpec", SERDE)
+        .message_attribute(".stirl.v1.IrlSpec", SERDE)
+        .message_attribute(".stirl.v1.CriticSpec", SERDE)
+        .message_attribute(".stirl.v1.RewardSpec", SERDE)
+        .message_attribute(".stirl.v1.CollectSpec", SERDE)
         .compile_protos(PROTOS, &["."])?;
     Ok(())
 }

@@ -52,6 +52,9 @@ enum Cmd {
     Cancel { job: String },
     /// List a job's artifacts (spec, checkpoints, metrics).
     Artifacts { job: String },
+    /// Expert datasets written by collect jobs.
+    #[command(subcommand)]
+    Datasets(DatasetsCmd),
     /// Download an artifact.
     Download {
         job: String,
@@ -60,6 +63,14 @@ enum Cmd {
         #[arg(short, long)]
         output: Option<PathBuf>,
     },
+}
+
+#[derive(Subcommand)]
+enum DatasetsCmd {
+    /// List every dataset.
+    List,
+    /// Show one dataset's metadata and per-episode returns.
+    Show { id: String },
 }
 
 fn main() {
@@ -140,6 +151,24 @@ async fn run(cli: Cli) -> anyhow::Result<i32> {
             for a in grpc(client.list_artifacts(ListArtifactsRequest { job_id: job }).await)?.artifacts {
                 println!("{:<12} {:>10}  {}", a.kind, a.size_bytes, a.name);
             }
+            Ok(0)
+        }
+        Cmd::Datasets(DatasetsCmd::List) => {
+            let mut client = connect(&cli.server).await?;
+            println!("{:<14} {:<24} {:>8} {:>8} {:>12}  SOURCE", "ID", "ENV", "EPISODES", "HORIZON", "MEAN RETURN");
+            for d in grpc(client.list_datasets(ListDatasetsRequest {}).await)?.datasets {
+                let mean = d.mean_return.map(|m| format!("{m:.1}")).unwrap_or_else(|| "-".into());
+                println!("{:<14} {:<24} {:>8} {:>8} {:>12}  {}", d.id, d.env, d.episodes, d.horizon, mean, d.source);
+            }
+            Ok(0)
+        }
+        Cmd::Datasets(DatasetsCmd::Show { id }) => {
+            let mut client = connect(&cli.server).await?;
+            let d = grpc(client.get_dataset(GetDatasetRequest { id }).await)?;
+            println!("dataset {}\n  env          {}\n  episodes     {} x {} steps (obs {}, act {})", d.id, d.env, d.episodes, d.horizon, d.obs_dim, d.act_dim);
+            println!("  mean return  {}", d.mean_return.map(|m| format!("{m:.2}")).unwrap_or_else(|| "-".into()));
+            println!("  returns      {}", d.returns.iter().map(|r| format!("{r:.1}")).collect::<Vec<_>>().join(" "));
+            println!("  source       {}", d.source);
             Ok(0)
         }
         Cmd::Download { job, name, output } => {

@@ -2,8 +2,8 @@
 //!
 //! A batch is accepted whole or refused whole, with a reason the worker logs.
 
-use crate::jobs::runtime::{DecodedBatch, EnvInfo};
-use stirl_proto::v1::TransitionBatch;
+use crate::jobs::runtime::{DecodedBatch, EnvInfo, EpisodeData};
+use stirl_proto::v1::{Trajectory, TransitionBatch};
 
 /// Most transitions in one batch; with Ant's 105-wide observations that is far
 /// beyond the message limit anyway.
@@ -27,6 +27,8 @@ pub enum BatchError {
     ActionRange { value: f32, row: usize },
     #[error("batch episode_lengths has {lengths} entries but episode_returns has {returns}")]
     Episodes { returns: usize, lengths: usize },
+    #[error("trajectory has {got} steps, expected the horizon {want}")]
+    Horizon { got: u32, want: u32 },
 }
 
 fn floats(field: &'static str, bytes: &[u8], n: u32, width: u32) -> Result<Vec<f32>, BatchError> {
@@ -83,6 +85,29 @@ pub fn decode(b: &TransitionBatch, env: &EnvInfo) -> Result<DecodedBatch, BatchE
         episode_returns: b.episode_returns.clone(),
         episode_lengths: b.episode_lengths.clone(),
     })
+}
+
+/// Checks one fixed-horizon episode against the env and the requested horizon.
+pub fn decode_episode(t: &Trajectory, env: &EnvInfo, horizon: u32) -> Result<EpisodeData, BatchError> {
+    if t.steps != horizon {
+        return Err(BatchError::Horizon { got: t.steps, want: horizon });
+    }
+    if t.obs_dim != env.obs_dim {
+        return Err(BatchError::ObsWidth { got: t.obs_dim, want: env.obs_dim });
+    }
+    if t.act_dim != env.act_dim {
+        return Err(BatchError::ActWidth { got: t.act_dim, want: env.act_dim });
+    }
+    let obs = floats("obs", &t.obs, t.steps + 1, env.obs_dim)?;
+    let actions = floats("actions", &t.actions, t.steps, env.act_dim)?;
+    let rewards = floats("rewards", &t.rewards, t.steps, 1)?;
+    if t.terminated.len() != t.steps as usize {
+        return Err(BatchError::Length { field: "terminated", got: t.terminated.len(), want: t.steps as usize, n: t.steps });
+    }
+    if !t.episode_return.is_finite() {
+        return Err(BatchError::NonFinite { field: "episode_return", row: 0 });
+    }
+    Ok(EpisodeData { policy_version: t.policy_version, obs, actions, rewards, terminated: t.terminated.clone(), length: t.length, episode_return: t.episode_return, success: t.success })
 }
 
 #[cfg(test)]

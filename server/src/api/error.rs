@@ -8,7 +8,7 @@ impl From<ServiceError> for Status {
         let msg = e.to_string();
         match e {
             ServiceError::InvalidSpec(_) | ServiceError::UnknownEnv { .. } => Status::invalid_argument(msg),
-            ServiceError::NoSuchJob(_) | ServiceError::NoSuchArtifact(..) => Status::not_found(msg),
+            ServiceError::NoSuchJob(_) | ServiceError::NoSuchArtifact(..) | ServiceError::NoSuchDataset(_) => Status::not_found(msg),
             ServiceError::AlreadyFinal { .. } => Status::failed_precondition(msg),
             ServiceError::Registry(_) | ServiceError::Io(_) => {
                 tracing::error!("internal error: {msg}");

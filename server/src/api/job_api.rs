@@ -82,6 +82,14 @@ impl JobService for JobApi {
         Ok(Response::new(ListArtifactsResponse { artifacts: self.service.artifacts(&req.into_inner().job_id)? }))
     }
 
+    async fn list_datasets(&self, _req: Request<ListDatasetsRequest>) -> Result<Response<ListDatasetsResponse>, Status> {
+        Ok(Response::new(ListDatasetsResponse { datasets: self.service.datasets()?.into_iter().map(dataset_to_wire).collect() }))
+    }
+
+    async fn get_dataset(&self, req: Request<GetDatasetRequest>) -> Result<Response<Dataset>, Status> {
+        Ok(Response::new(dataset_to_wire(self.service.dataset(&req.into_inner().id)?)))
+    }
+
     type DownloadArtifactStream = Stream<ArtifactChunk>;
 
     async fn download_artifact(&self, req: Request<DownloadArtifactRequest>) -> Result<Response<Self::DownloadArtifactStream>, Status> {
@@ -95,6 +103,22 @@ impl JobService for JobApi {
             bytes.chunks(CHUNK_BYTES).enumerate().map(|(i, c)| Ok(ArtifactChunk { data: c.to_vec(), offset: (i * CHUNK_BYTES) as u64, total_size: total })).collect()
         };
         Ok(Response::new(Box::pin(tokio_stream::iter(chunks))))
+    }
+}
+
+fn dataset_to_wire(m: crate::store::dataset::DatasetMeta) -> Dataset {
+    Dataset {
+        id: m.id,
+        env: m.env,
+        horizon: m.horizon,
+        episodes: m.episodes,
+        obs_dim: m.obs_dim,
+        act_dim: m.act_dim,
+        returns: m.returns,
+        mean_return: m.mean_return,
+        source: m.source,
+        seed: m.seed,
+        state_only: m.state_only,
     }
 }
 

@@ -1,7 +1,7 @@
 //! `stirl.v1.WorkerService`: one bidirectional session per worker process.
 
 use super::batch;
-use crate::jobs::runtime::{lock, EnvInfo, EvalOutcome, JobRuntime, LearnerMsg};
+use crate::jobs::runtime::{lock, EnvInfo, EvalOutcome, JobRuntime, LearnerMsg, RolloutKind};
 use crate::jobs::service::Service;
 use crate::jobs::state::JobState;
 use crate::jobs::workers::{Pending, Worker};
@@ -9,7 +9,7 @@ use std::sync::atomic::Ordering;
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 use stirl_proto::v1::worker_service_server::WorkerService;
-use stirl_proto::v1::{server_message, worker_message, EnvDescription, EvalResult, Rejected, ServerMessage, TaskFailed, TransitionBatch, Welcome, WorkerMessage};
+use stirl_proto::v1::{server_message, worker_message, EnvDescription, EvalResult, Rejected, ServerMessage, TaskFailed, Trajectory, TransitionBatch, Welcome, WorkerMessage};
 use tokio::sync::mpsc;
 use tokio_stream::wrappers::ReceiverStream;
 use tonic::{Request, Response, Status, Streaming};
@@ -98,7 +98,7 @@ fn handle(service: &Arc<Service>, session: u64, msg: worker_message::Msg) {
         Msg::Batch(b) => on_batch(service, session, b),
         Msg::EvalResult(r) => on_eval(service, session, r),
         Msg::TaskFailed(f) => on_task_failed(service, session, f),
-        Msg::Trajectory(t) => reject(service, session, t.task_id, format!("no trajectories task {} is pending on this worker", t.task_id)),
+        Msg::Trajectory(t) => on_trajectory(service, session, t),
     }
 }
 
@@ -189,7 +189,7 @@ fn accept(job: &JobRuntime, d: crate::jobs::runtime::DecodedBatch) {
 }
 
 fn on_eval(service: &Arc<Service>, session: u64, r: EvalResult) {
-    let Some((worker, Pending::Eval { job_id, request })) = take_pending(service, session, r.task_id) else {
+    let Some((worker, Pending::Rollout { job_id, request, .. })) = take_pending(service, session, r.task_id).filter(|(_, p)| matches!(p, Pending::Rollout { request, .. } if request.kind == RolloutKind::Eval)) else {
         return reject(service, session, r.task_id, format!("no eval task {} is pending on this worker", r.task_id));
     };
     let Some(job) = service.active_job(&job_id) else { return };
@@ -204,10 +204,48 @@ fn on_eval(service: &Arc<Service>, session: u64, r: EvalResult) {
     };
     if let Some(p) = problem {
         // Ask another worker rather than trusting this one.
-        lock(&job.evals).push_front(request);
+        lock(&job.rollouts).push_front(request);
         return reject(service, session, r.task_id, format!("{p} (from worker {worker}; the eval is re-queued)"));
     }
     job.to_learner(LearnerMsg::Eval(EvalOutcome { policy_version: r.policy_version, returns: r.returns, lengths: r.lengths, successes: r.successes }));
+}
+
+fn on_trajectory(service: &Arc<Service>, session: u64, t: Trajectory) {
+    // The task stays pending until its last episode arrives.
+    let found = {
+        let mut pool = lock(&service.pool);
+        let Some(w) = pool.workers.get_mut(&session) else { return };
+        match w.pending.get_mut(&t.task_id) {
+            Some(Pending::Rollout { job_id, request, received }) if matches!(request.kind, RolloutKind::Trajectories { .. }) => {
+                *received += 1;
+                let done = *received >= request.episodes;
+                let found = (job_id.clone(), *request, done);
+                if done {
+                    w.pending.remove(&t.task_id);
+                }
+                Some(found)
+            }
+            _ => None,
+        }
+    };
+    let Some((job_id, request, _done)) = found else {
+        return reject(service, session, t.task_id, format!("no trajectories task {} is pending on this worker", t.task_id));
+    };
+    let Some(job) = service.active_job(&job_id) else { return };
+    let Some(env) = job.env_info() else { return };
+    let horizon = match request.kind {
+        RolloutKind::Trajectories { horizon, .. } => horizon,
+        RolloutKind::Eval => unreachable!("matched above"),
+    };
+    match batch::decode_episode(&t, &env, horizon) {
+        Ok(e) => {
+            job.to_learner(LearnerMsg::Episode(e));
+        }
+        Err(e) => {
+            lock(&job.rollouts).push_front(request);
+            reject(service, session, t.task_id, format!("{e} (the trajectories task is re-queued)"));
+        }
+    }
 }
 
 fn on_task_failed(service: &Arc<Service>, session: u64, f: TaskFailed) {
@@ -228,7 +266,7 @@ fn on_task_failed(service: &Arc<Service>, session: u64, f: TaskFailed) {
     };
     let (job_id, what) = match pending {
         Some(Pending::Describe { job_id }) => (job_id, "could not make the env"),
-        Some(Pending::Eval { job_id, .. }) => (job_id, "evaluation failed"),
+        Some(Pending::Rollout { job_id, .. }) => (job_id, "evaluation failed"),
         None => return,
     };
     service.finish(&job_id, JobState::Failed, &format!("worker {worker} {what}: {}", f.error));

@@ -12,7 +12,8 @@ pub fn bce_loss(expert_logits: &Tensor, agent_logits: &Tensor) -> Tensor {
 }
 
 /// The f-divergence of f-IRL, which picks `h` in `t1 = -Σ h(ℓ)`.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+#[serde(rename_all = "lowercase")]
 pub enum Divergence {
     Fkl,
     Rkl,

@@ -4,4 +4,5 @@
 pub mod covariance;
 pub mod discriminator;
 pub mod nets;
+pub mod trainer;
 pub mod wasserstein;

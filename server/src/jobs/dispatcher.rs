@@ -2,7 +2,8 @@
 //! and policy update. Keeping all scheduling decisions here, under one lock of
 //! the worker pool, makes them easy to reason about.
 
-use super::runtime::{lock, JobRuntime};
+use super::runtime::{lock, JobRuntime, RolloutKind};
+use super::spec::JobKind;
 use super::service::Service;
 use super::workers::{CollectTask, Pending, Worker, WorkerPool};
 use std::sync::atomic::Ordering;
@@ -36,7 +37,7 @@ pub fn dispatch(service: &Arc<Service>) {
     for w in pool.workers.values_mut() {
         feed_collector(w, &jobs);
     }
-    assign_evals(&mut pool, &jobs);
+    assign_rollouts(&mut pool, &jobs);
     service.metrics.workers_connected.set(pool.connected() as i64);
 }
 
@@ -60,9 +61,9 @@ fn expire_leases(service: &Service, pool: &mut WorkerPool, jobs: &[Arc<JobRuntim
                         *lock(&job.describing) = None;
                     }
                 }
-                Pending::Eval { job_id, request } => {
+                Pending::Rollout { job_id, request, .. } => {
                     if let Some(job) = find(jobs, &job_id) {
-                        lock(&job.evals).push_front(request);
+                        lock(&job.rollouts).push_front(request);
                     }
                 }
             }
@@ -92,7 +93,8 @@ fn describe_envs(pool: &mut WorkerPool, jobs: &[Arc<JobRuntime>]) {
 /// Gives every idle worker to the learning job with the fewest workers, and
 /// moves an idle-between-batches worker from a job above its fair share to one below.
 fn assign_collectors(pool: &mut WorkerPool, jobs: &[Arc<JobRuntime>]) {
-    let learning: Vec<&Arc<JobRuntime>> = jobs.iter().filter(|j| j.is_learning() && j.received() < j.spec.total_env_steps).collect();
+    let learning: Vec<&Arc<JobRuntime>> =
+        jobs.iter().filter(|j| j.spec.kind != JobKind::Collect && j.is_learning() && j.received() < j.spec.total_env_steps).collect();
     let count = |pool: &WorkerPool, id: &str| pool.workers.values().filter(|w| w.collect.as_ref().is_some_and(|c| c.job_id == id)).count();
     let sessions: Vec<u64> = pool.workers.keys().copied().collect();
     for session in sessions {
@@ -130,6 +132,7 @@ fn start_collect(w: &mut Worker, job: &JobRuntime, task_id: u64) {
         seed: job.spec.seed.wrapping_add(task_id * 1_000),
         num_envs: job.spec.rollout.envs_per_worker.min(w.max_envs.max(1)),
         batch_steps: job.spec.rollout.batch_steps,
+        horizon: job.spec.horizon,
         ..Default::default()
     };
     if w.send(Msg::Assign(assign)) {
@@ -168,31 +171,37 @@ fn send_policy(w: &mut Worker, job: &JobRuntime) {
     }
 }
 
-fn assign_evals(pool: &mut WorkerPool, jobs: &[Arc<JobRuntime>]) {
+fn assign_rollouts(pool: &mut WorkerPool, jobs: &[Arc<JobRuntime>]) {
     for job in jobs {
         loop {
-            let Some(request) = lock(&job.evals).front().copied() else { break };
+            let Some(request) = lock(&job.rollouts).front().copied() else { break };
             let task_id = pool.task_id();
             // Prefer a worker already collecting for this job: it has the envs made.
             let mut able: Vec<&mut Worker> = pool.workers.values_mut().filter(|w| w.env_ids.contains(&job.spec.env) && !w.has_eval()).collect();
             able.sort_by_key(|w| !w.collect.as_ref().is_some_and(|c| c.job_id == job.id));
             let Some(w) = able.into_iter().next() else { break };
             send_policy(w, job);
+            let (kind, horizon, deterministic) = match request.kind {
+                RolloutKind::Eval => (TaskKind::Eval, 0, true),
+                RolloutKind::Trajectories { deterministic, horizon } => (TaskKind::Trajectories, horizon, deterministic),
+            };
             let assign = Assign {
                 task_id,
                 job_id: job.id.clone(),
-                kind: TaskKind::Eval as i32,
+                kind: kind as i32,
                 env_id: job.spec.env.clone(),
                 seed: request.seed,
                 episodes: request.episodes,
                 policy_version: request.policy_version,
+                horizon,
+                deterministic,
                 ..Default::default()
             };
             if !w.send(Msg::Assign(assign)) {
                 break;
             }
-            w.pending.insert(task_id, Pending::Eval { job_id: job.id.clone(), request });
-            lock(&job.evals).pop_front();
+            w.pending.insert(task_id, Pending::Rollout { job_id: job.id.clone(), request, received: 0 });
+            lock(&job.rollouts).pop_front();
         }
     }
 }

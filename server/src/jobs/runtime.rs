@@ -2,7 +2,7 @@
 //! the latest policy, pending evaluations and the event channel for watchers.
 
 use super::rate_limiter::RateLimiter;
-use super::spec::RlSpec;
+use super::spec::ResolvedSpec;
 use std::collections::VecDeque;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
@@ -24,12 +24,34 @@ pub struct Policy {
     pub weights: Arc<Vec<u8>>,
 }
 
-/// An evaluation the learner asked for.
+/// Episodes a worker runs between collect batches, at the learner's request.
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct EvalRequest {
+pub struct RolloutRequest {
     pub policy_version: u64,
     pub episodes: u32,
     pub seed: u64,
+    pub kind: RolloutKind,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum RolloutKind {
+    /// Deterministic episodes on the true reward, answered by one EvalResult.
+    Eval,
+    /// Fixed-horizon episodes, answered by one Trajectory each.
+    Trajectories { deterministic: bool, horizon: u32 },
+}
+
+/// One fixed-horizon episode from a worker, checked. `obs` has `T + 1` rows.
+#[derive(Debug, Clone)]
+pub struct EpisodeData {
+    pub policy_version: u64,
+    pub obs: Vec<f32>,
+    pub actions: Vec<f32>,
+    pub rewards: Vec<f32>,
+    pub terminated: Vec<u8>,
+    pub length: u32,
+    pub episode_return: f64,
+    pub success: Option<bool>,
 }
 
 /// A batch that passed validation, in the learner's layout.
@@ -59,6 +81,7 @@ pub struct EvalOutcome {
 pub enum LearnerMsg {
     Batch(DecodedBatch),
     Eval(EvalOutcome),
+    Episode(EpisodeData),
     Cancel,
     /// The server is shutting down: checkpoint and stop.
     Shutdown,
@@ -72,17 +95,20 @@ pub struct Counters {
     /// Env steps granted to workers and not yet received.
     pub in_flight: AtomicU64,
     pub updates: AtomicU64,
+    /// Env steps the job may collect so far: the whole budget for rl jobs, the
+    /// current iteration's end for irl jobs.
+    pub cap: AtomicU64,
 }
 
 pub struct JobRuntime {
     pub id: String,
-    pub spec: RlSpec,
+    pub spec: ResolvedSpec,
     pub limiter: RateLimiter,
     pub counters: Counters,
     pub env: Mutex<Option<EnvInfo>>,
     pub policy: watch::Sender<Policy>,
     pub learner: Mutex<Option<std::sync::mpsc::Sender<LearnerMsg>>>,
-    pub evals: Mutex<VecDeque<EvalRequest>>,
+    pub rollouts: Mutex<VecDeque<RolloutRequest>>,
     pub progress: Mutex<Progress>,
     pub events: broadcast::Sender<JobEvent>,
     /// Set when a describe task is out, so only one is sent.
@@ -90,7 +116,7 @@ pub struct JobRuntime {
 }
 
 impl JobRuntime {
-    pub fn new(id: String, spec: RlSpec) -> Self {
+    pub fn new(id: String, spec: ResolvedSpec) -> Self {
         let limiter = RateLimiter {
             ratio: spec.sac.update_to_data,
             learning_starts: spec.sac.learning_starts,
@@ -101,15 +127,15 @@ impl JobRuntime {
         Self {
             id,
             limiter,
-            spec,
-            counters: Counters::default(),
+            counters: Counters { cap: AtomicU64::new(initial_cap(&spec)), ..Counters::default() },
             env: Mutex::new(None),
             policy: watch::channel(Policy::default()).0,
             learner: Mutex::new(None),
-            evals: Mutex::new(VecDeque::new()),
+            rollouts: Mutex::new(VecDeque::new()),
             progress: Mutex::new(progress),
             events: broadcast::channel(256).0,
             describing: Mutex::new(None),
+            spec,
         }
     }
 
@@ -133,7 +159,16 @@ impl JobRuntime {
     /// Whether one more batch of `batch` steps may be granted now.
     pub fn may_grant(&self, batch: u64) -> bool {
         let c = &self.counters;
-        self.limiter.may_grant(c.received.load(Ordering::Relaxed), c.in_flight.load(Ordering::Relaxed), c.updates.load(Ordering::Relaxed), batch)
+        let limiter = RateLimiter { total_env_steps: self.limiter.total_env_steps.min(c.cap.load(Ordering::Relaxed)), ..self.limiter };
+        limiter.may_grant(c.received.load(Ordering::Relaxed), c.in_flight.load(Ordering::Relaxed), c.updates.load(Ordering::Relaxed), batch)
+    }
+}
+
+/// The first iteration's end for irl jobs; the whole budget otherwise.
+fn initial_cap(spec: &ResolvedSpec) -> u64 {
+    match &spec.irl {
+        Some(irl) => spec.sac.learning_starts + irl.sac_steps_per_iter,
+        None => spec.total_env_steps,
     }
 }
 

@@ -2,7 +2,7 @@
 //! operation the gRPC layer exposes. All methods are synchronous and short.
 
 use super::runtime::{lock, EnvInfo, JobRuntime, LearnerMsg};
-use super::spec::{self, SpecError};
+use super::spec::{self, JobKind, SpecError};
 use super::state::JobState;
 use super::workers::WorkerPool;
 use crate::metrics::prometheus::ServerMetrics;
@@ -23,6 +23,8 @@ pub enum ServiceError {
     UnknownEnv { env: String, hint: String },
     #[error("no job with id `{0}`")]
     NoSuchJob(String),
+    #[error("no dataset with id `{0}` (see `stirl datasets list`)")]
+    NoSuchDataset(String),
     #[error("job `{0}` has no artifact `{1}`")]
     NoSuchArtifact(String, String),
     #[error("job `{id}` is already {state}")]
@@ -88,8 +90,13 @@ impl Service {
     }
 
     pub fn submit(&self, wire: &JobSpec) -> Result<Job, ServiceError> {
-        let spec = spec::resolve(wire)?;
+        let lookup = |id: &str| self.registry.dataset(id).ok().flatten();
+        let spec = spec::resolve(wire, Some(&lookup))?;
         self.check_env(&spec.env)?;
+        if let Some(c) = &spec.collect {
+            self.registry.job(&c.job)?.ok_or_else(|| SpecError { field: "collect.job".into(), problem: format!("no job `{}`", c.job) })?;
+            crate::learn::collect::checkpoint_dir(self, c).map_err(|p| SpecError { field: "collect".into(), problem: p })?;
+        }
         let id = format!("j-{}", &uuid::Uuid::new_v4().simple().to_string()[..12]);
         let resolved = JobSpec::from(&spec);
         let run_dir = self.run_dir(&id);
@@ -150,7 +157,7 @@ impl Service {
             None => Progress {
                 env_steps: row.env_steps,
                 updates: row.updates,
-                total_env_steps: spec.as_ref().and_then(|s| s.total_env_steps).unwrap_or(0),
+                total_env_steps: spec.as_ref().and_then(|s| s.total_env_steps).unwrap_or(row.env_steps),
                 eval_return: row.best_eval,
                 ..Default::default()
             },
@@ -196,7 +203,10 @@ impl Service {
         }
         self.metrics.jobs_running.inc();
         tracing::info!(job = %job.id, obs_dim = env.obs_dim, act_dim = env.act_dim, "learner starting");
-        let handle = crate::learn::learner::spawn(self.clone(), job.clone(), env, rx);
+        let handle = match job.spec.kind {
+            JobKind::Collect => crate::learn::collect::spawn(self.clone(), job.clone(), env, rx),
+            JobKind::Rl | JobKind::Irl => crate::learn::learner::spawn(self.clone(), job.clone(), env, rx),
+        };
         lock(&self.learner_threads).push(handle);
     }
 
@@ -237,6 +247,14 @@ impl Service {
                 let _ = job.events.send(JobEvent { job: Some(wire), metrics });
             }
         }
+    }
+
+    pub fn datasets(&self) -> Result<Vec<crate::store::dataset::DatasetMeta>, ServiceError> {
+        Ok(self.registry.datasets()?)
+    }
+
+    pub fn dataset(&self, id: &str) -> Result<crate::store::dataset::DatasetMeta, ServiceError> {
+        self.registry.dataset(id)?.ok_or_else(|| ServiceError::NoSuchDataset(id.to_string()))
     }
 
     pub fn register_artifact(&self, job_id: &str, name: &str, kind: &str) -> Result<(), ServiceError> {

@@ -5,11 +5,14 @@
 //! bad spec is refused at submit with the offending field named.
 
 use serde::Serialize;
-use stirl_proto::v1::{EvalSpec, JobSpec, LearnerSpec, RolloutSpec, SacSpec};
+use stirl_proto::v1::{CollectSpec, CriticSpec, EvalSpec, IrlSpec, JobSpec, LearnerSpec, RewardSpec, RolloutSpec, SacSpec};
+use crate::store::dataset::DatasetMeta;
 
-/// A fully resolved `rl` job: SAC on the env's own reward.
+/// A fully resolved job. `rl` jobs use the SAC part; `irl` jobs add the IRL
+/// loop on top of SAC; `collect` jobs roll out a checkpoint.
 #[derive(Debug, Clone, PartialEq, Serialize)]
-pub struct RlSpec {
+pub struct ResolvedSpec {
+    pub kind: JobKind,
     pub name: String,
     pub env: String,
     pub seed: u64,
@@ -18,6 +21,82 @@ pub struct RlSpec {
     pub rollout: RolloutSettings,
     pub eval: EvalSettings,
     pub learner: LearnerSettings,
+    /// Fixed episode length for irl and collect jobs; 0 = the env's own termination.
+    pub horizon: u32,
+    pub irl: Option<IrlSettings>,
+    pub collect: Option<CollectSettings>,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum JobKind {
+    Rl,
+    Collect,
+    Irl,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+pub enum Algorithm {
+    StIrl,
+    MaxEntIrl,
+    FIrl,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+pub enum Constraint {
+    WeightClip,
+    GradientPenalty,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+pub enum RewardSource {
+    Reward,
+    Critic,
+}
+
+/// The IRL loop (ALGORITHMS.md §4), with f-IRL's defaults.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct IrlSettings {
+    pub algorithm: Algorithm,
+    pub dataset: String,
+    pub expert_trajs: u32,
+    /// Mean true return of the expert trajectories used (from the dataset).
+    pub expert_return: f64,
+    pub iterations: u32,
+    pub sac_steps_per_iter: u64,
+    pub agent_trajs_per_iter: u32,
+    pub disc_iters: u32,
+    pub disc_batch: u32,
+    pub reward_steps_per_iter: u32,
+    pub reward_lr: f64,
+    pub reward_weight_decay: f64,
+    pub cov_with_expert: bool,
+    pub resample_episodes: u32,
+    pub eval_every: u32,
+    pub constraint: Constraint,
+    pub divergence: Option<crate::irl::discriminator::Divergence>,
+    pub reward_source: RewardSource,
+    pub critic: CriticSettings,
+    pub reward_hidden: u32,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct CriticSettings {
+    pub optimizer: String,
+    pub lr: f64,
+    pub weight_decay: f64,
+    pub clip: f64,
+    pub lambda: f64,
+    pub blocks: u32,
+    pub hidden: u32,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct CollectSettings {
+    pub job: String,
+    pub checkpoint: Option<String>,
+    pub episodes: u32,
+    pub deterministic: bool,
 }
 
 /// SAC settings; the SB3 / rl-zoo defaults (ALGORITHMS.md §2).
@@ -73,62 +152,229 @@ fn bad(field: &str, problem: impl Into<String>) -> SpecError {
     SpecError { field: field.to_string(), problem: problem.into() }
 }
 
-pub const JOB_KINDS: &[&str] = &["rl"];
+pub const JOB_KINDS: &[&str] = &["rl", "collect", "irl"];
+pub const ALGORITHMS: &[&str] = &["st-irl", "maxent-irl", "f-irl"];
 
-/// Fills defaults and validates. The result is what the job runs with.
-pub fn resolve(spec: &JobSpec) -> Result<RlSpec, SpecError> {
-    if spec.kind != "rl" {
-        let got = if spec.kind.is_empty() { "nothing".to_string() } else { format!("`{}`", spec.kind) };
-        return Err(bad("kind", format!("unknown job kind {got}; expected one of: {}", JOB_KINDS.join(", "))));
-    }
+/// Looks a dataset up by id; `resolve` uses it to check `irl` jobs against their data.
+pub type DatasetLookup<'a> = &'a dyn Fn(&str) -> Option<DatasetMeta>;
+
+/// Fills defaults and validates. The result is what the job runs with. Without
+/// `datasets`, an `irl` job's dataset is not checked (used to validate files offline).
+pub fn resolve(spec: &JobSpec, datasets: Option<DatasetLookup>) -> Result<ResolvedSpec, SpecError> {
+    let kind = match spec.kind.as_str() {
+        "rl" => JobKind::Rl,
+        "collect" => JobKind::Collect,
+        "irl" => JobKind::Irl,
+        other => {
+            let got = if other.is_empty() { "nothing".to_string() } else { format!("`{other}`") };
+            return Err(bad("kind", format!("unknown job kind {got}; expected one of: {}", JOB_KINDS.join(", "))));
+        }
+    };
     if spec.env.trim().is_empty() {
         return Err(bad("env", "missing: name a Gymnasium env id such as \"Hopper-v5\""));
     }
+    let for_irl = kind == JobKind::Irl;
     let sac = spec.sac.clone().unwrap_or_default();
     let rollout = spec.rollout.clone().unwrap_or_default();
     let eval = spec.eval.clone().unwrap_or_default();
     let learner = spec.learner.clone().unwrap_or_default();
-    let total_env_steps = positive("total_env_steps", spec.total_env_steps.unwrap_or(1_000_000))?;
-    let resolved = RlSpec {
-        name: spec.name.clone().unwrap_or_else(|| spec.env.clone()),
+    let irl = match kind {
+        JobKind::Irl => Some(resolve_irl(spec, datasets)?),
+        _ => {
+            refuse_section(spec.algorithm.is_some(), "algorithm", kind)?;
+            refuse_section(spec.irl.is_some(), "irl", kind)?;
+            refuse_section(spec.critic.is_some(), "critic", kind)?;
+            None
+        }
+    };
+    let horizon = match (&irl, spec.horizon) {
+        (_, Some(0)) => return Err(bad("horizon", "must be at least 1")),
+        (_, Some(h)) => h,
+        (Some(i), None) => i.horizon_from_dataset,
+        (None, None) => 0,
+    };
+    let irl = irl.map(|i| i.settings(horizon));
+    let total_env_steps = match (&irl, spec.total_env_steps) {
+        (Some(_), Some(_)) => return Err(bad("total_env_steps", "irl jobs derive it from irl.iterations × irl.sac_steps_per_iter; leave it unset")),
+        (Some(i), None) => sac.learning_starts.unwrap_or(1_000) + i.iterations as u64 * i.sac_steps_per_iter,
+        (None, t) => positive("total_env_steps", t.unwrap_or(1_000_000))?,
+    };
+    let collect = match kind {
+        JobKind::Collect => Some(resolve_collect(spec.collect.as_ref())?),
+        _ => {
+            refuse_section(spec.collect.is_some(), "collect", kind)?;
+            None
+        }
+    };
+    let resolved = ResolvedSpec {
+        kind,
+        name: spec.name.clone().unwrap_or_else(|| format!("{}-{}", spec.kind, spec.env)),
         env: spec.env.clone(),
         seed: spec.seed.unwrap_or(0),
         total_env_steps,
-        sac: resolve_sac(&sac)?,
+        sac: resolve_sac(&sac, for_irl)?,
         rollout: resolve_rollout(&rollout)?,
         eval: EvalSettings {
             every_steps: positive("eval.every_steps", eval.every_steps.unwrap_or(10_000))?,
             episodes: positive("eval.episodes", eval.episodes.unwrap_or(10) as u64)? as u32,
         },
         learner: resolve_learner(&learner)?,
+        horizon,
+        irl,
+        collect,
     };
-    if resolved.sac.learning_starts >= total_env_steps {
+    if kind != JobKind::Collect && resolved.sac.learning_starts >= total_env_steps {
         return Err(bad("sac.learning_starts", format!("{} leaves no learning within total_env_steps = {total_env_steps}", resolved.sac.learning_starts)));
     }
     Ok(resolved)
 }
 
-fn resolve_sac(s: &SacSpec) -> Result<SacSettings, SpecError> {
+fn refuse_section(present: bool, field: &str, kind: JobKind) -> Result<(), SpecError> {
+    if present {
+        let kind = serde_json::to_value(kind).ok().and_then(|v| v.as_str().map(str::to_string)).unwrap_or_default();
+        return Err(bad(field, format!("only applies to irl jobs, not `{kind}`")));
+    }
+    Ok(())
+}
+
+/// IRL settings before the horizon is known.
+struct IrlDraft {
+    settings: IrlSettings,
+    horizon_from_dataset: u32,
+    sac_steps_set: bool,
+}
+
+impl IrlDraft {
+    /// f-IRL trains SAC for 5 epochs of T steps per iteration.
+    fn settings(mut self, horizon: u32) -> IrlSettings {
+        if !self.sac_steps_set {
+            self.settings.sac_steps_per_iter = 5 * horizon.max(1) as u64;
+        }
+        self.settings
+    }
+}
+
+fn resolve_irl(spec: &JobSpec, datasets: Option<DatasetLookup>) -> Result<IrlDraft, SpecError> {
+    let i = spec.irl.clone().unwrap_or_default();
+    let c = spec.critic.clone().unwrap_or_default();
+    let algorithm = match spec.algorithm.as_deref() {
+        Some("st-irl") | None => Algorithm::StIrl,
+        Some("maxent-irl") => Algorithm::MaxEntIrl,
+        Some("f-irl") => Algorithm::FIrl,
+        Some(other) => return Err(bad("algorithm", format!("unknown algorithm `{other}`; expected one of: {}", ALGORITHMS.join(", ")))),
+    };
+    let dataset = spec.dataset.clone().ok_or_else(|| bad("dataset", "missing: name an expert dataset id (see `stirl datasets list`)"))?;
+    let expert_trajs = positive("expert_trajs", spec.expert_trajs.unwrap_or(1) as u64)? as u32;
+    let (expert_return, horizon_from_dataset) = match datasets {
+        None => (f64::NAN, spec.horizon.unwrap_or(1)),
+        Some(lookup) => {
+            let meta = lookup(&dataset).ok_or_else(|| bad("dataset", format!("no dataset `{dataset}` (see `stirl datasets list`)")))?;
+            if meta.env != spec.env {
+                return Err(bad("dataset", format!("`{dataset}` was collected on `{}`, not `{}`", meta.env, spec.env)));
+            }
+            if expert_trajs > meta.episodes {
+                return Err(bad("expert_trajs", format!("{expert_trajs} is more than the {} trajectories in dataset `{dataset}`", meta.episodes)));
+            }
+            if let Some(h) = spec.horizon.filter(|&h| h != meta.horizon) {
+                return Err(bad("horizon", format!("{h} differs from dataset `{dataset}`'s horizon {}", meta.horizon)));
+            }
+            let used = &meta.returns[..(expert_trajs as usize).min(meta.returns.len())];
+            let mean = if used.is_empty() { f64::NAN } else { used.iter().sum::<f64>() / used.len() as f64 };
+            (mean, meta.horizon)
+        }
+    };
+    let constraint = match i.constraint.as_deref() {
+        Some("weight-clip") | None => Constraint::WeightClip,
+        Some("gradient-penalty") => Constraint::GradientPenalty,
+        Some(other) => return Err(bad("irl.constraint", format!("unknown constraint `{other}`; expected weight-clip or gradient-penalty"))),
+    };
+    let divergence = match (algorithm, i.divergence.as_deref()) {
+        (Algorithm::FIrl, Some("fkl") | None) => Some(crate::irl::discriminator::Divergence::Fkl),
+        (Algorithm::FIrl, Some("rkl")) => Some(crate::irl::discriminator::Divergence::Rkl),
+        (Algorithm::FIrl, Some("js")) => Some(crate::irl::discriminator::Divergence::Js),
+        (Algorithm::FIrl, Some(other)) => return Err(bad("irl.divergence", format!("unknown divergence `{other}`; expected fkl, rkl or js"))),
+        (_, Some(_)) => return Err(bad("irl.divergence", "only applies to algorithm = \"f-irl\"")),
+        (_, None) => None,
+    };
+    let reward_source = match i.reward_source.as_deref() {
+        Some("reward") | None => RewardSource::Reward,
+        Some("critic") if algorithm == Algorithm::StIrl => RewardSource::Critic,
+        Some(other) => return Err(bad("irl.reward_source", format!("`{other}` is not valid here; expected reward (or critic with st-irl)"))),
+    };
+    // Per-algorithm critic defaults (ALGORITHMS.md §4.1, §4.3).
+    let wgan = algorithm == Algorithm::StIrl && constraint == Constraint::WeightClip;
+    let (opt, lr, wd) = if wgan { ("rmsprop", 5e-5, 0.0) } else { ("adam", 3e-4, 1e-4) };
+    let optimizer = c.optimizer.clone().unwrap_or_else(|| opt.to_string());
+    if !["rmsprop", "adam", "sgd"].contains(&optimizer.as_str()) {
+        return Err(bad("critic.optimizer", format!("unknown optimizer `{optimizer}`; expected rmsprop, adam or sgd")));
+    }
+    let critic = CriticSettings {
+        optimizer,
+        lr: positive_real("critic.lr", c.lr.unwrap_or(lr))?,
+        weight_decay: non_negative("critic.weight_decay", c.weight_decay.unwrap_or(wd))?,
+        clip: positive_real("critic.clip", c.clip.unwrap_or(1.0))?,
+        lambda: non_negative("critic.lambda", c.lambda.unwrap_or(0.5))?,
+        blocks: positive("critic.blocks", c.blocks.unwrap_or(3) as u64)? as u32,
+        hidden: positive("critic.hidden", c.hidden.unwrap_or(128) as u64)? as u32,
+    };
+    let settings = IrlSettings {
+        algorithm,
+        dataset,
+        expert_trajs,
+        expert_return,
+        iterations: positive("irl.iterations", i.iterations.unwrap_or(100) as u64)? as u32,
+        sac_steps_per_iter: positive("irl.sac_steps_per_iter", i.sac_steps_per_iter.unwrap_or(1))?,
+        agent_trajs_per_iter: positive("irl.agent_trajs_per_iter", i.agent_trajs_per_iter.unwrap_or(10) as u64)? as u32,
+        disc_iters: positive("irl.disc_iters", i.disc_iters.unwrap_or(1_200) as u64)? as u32,
+        disc_batch: positive("irl.disc_batch", i.disc_batch.unwrap_or(800) as u64)? as u32,
+        reward_steps_per_iter: positive("irl.reward_steps_per_iter", i.reward_steps_per_iter.unwrap_or(1) as u64)? as u32,
+        reward_lr: positive_real("irl.reward_lr", i.reward_lr.unwrap_or(1e-4))?,
+        reward_weight_decay: non_negative("irl.reward_weight_decay", i.reward_weight_decay.unwrap_or(1e-3))?,
+        cov_with_expert: i.cov_with_expert.unwrap_or(true),
+        resample_episodes: i.resample_episodes.unwrap_or(10),
+        eval_every: positive("irl.eval_every", i.eval_every.unwrap_or(1) as u64)? as u32,
+        constraint,
+        divergence,
+        reward_source,
+        critic,
+        reward_hidden: positive("reward.hidden", spec.reward.as_ref().and_then(|r| r.hidden).unwrap_or(64) as u64)? as u32,
+    };
+    Ok(IrlDraft { settings, horizon_from_dataset, sac_steps_set: i.sac_steps_per_iter.is_some() })
+}
+
+fn resolve_collect(c: Option<&CollectSpec>) -> Result<CollectSettings, SpecError> {
+    let c = c.cloned().unwrap_or_default();
+    let job = c.job.clone().filter(|j| !j.is_empty()).ok_or_else(|| bad("collect.job", "missing: name the job whose policy checkpoint to roll out"))?;
+    Ok(CollectSettings {
+        job,
+        checkpoint: c.checkpoint.clone(),
+        episodes: positive("collect.episodes", c.episodes.unwrap_or(16) as u64)? as u32,
+        deterministic: c.deterministic.unwrap_or(true),
+    })
+}
+
+/// SB3 defaults for forward RL; f-IRL's inside IRL jobs (ALGORITHMS.md §2).
+fn resolve_sac(s: &SacSpec, for_irl: bool) -> Result<SacSettings, SpecError> {
     let hidden = if s.hidden.is_empty() { vec![256, 256] } else { s.hidden.clone() };
     if let Some(w) = hidden.iter().find(|&&w| w == 0 || w > 4096) {
         return Err(bad("sac.hidden", format!("layer width {w} is outside 1..=4096")));
     }
-    let batch_size = positive("sac.batch_size", s.batch_size.unwrap_or(256) as u64)? as u32;
+    let batch_size = positive("sac.batch_size", s.batch_size.unwrap_or(if for_irl { 100 } else { 256 }) as u64)? as u32;
     let buffer_size = positive("sac.buffer_size", s.buffer_size.unwrap_or(1_000_000))?;
     if buffer_size < batch_size as u64 {
         return Err(bad("sac.buffer_size", format!("{buffer_size} is smaller than sac.batch_size = {batch_size}")));
     }
     Ok(SacSettings {
         hidden,
-        lr: positive_real("sac.lr", s.lr.unwrap_or(3e-4))?,
+        lr: positive_real("sac.lr", s.lr.unwrap_or(if for_irl { 1e-3 } else { 3e-4 }))?,
         batch_size,
         buffer_size,
         gamma: in_range("sac.gamma", s.gamma.unwrap_or(0.99), "[0, 1)", |v| (0.0..1.0).contains(&v))?,
         tau: in_range("sac.tau", s.tau.unwrap_or(0.005), "(0, 1]", |v| v > 0.0 && v <= 1.0)?,
-        alpha: s.alpha.map(|a| positive_real("sac.alpha", a)).transpose()?,
+        alpha: s.alpha.or(for_irl.then_some(0.2)).map(|a| positive_real("sac.alpha", a)).transpose()?,
         initial_alpha: positive_real("sac.initial_alpha", s.initial_alpha.unwrap_or(1.0))?,
         target_entropy: s.target_entropy.map(|t| finite("sac.target_entropy", t)).transpose()?,
-        learning_starts: s.learning_starts.unwrap_or(10_000),
+        learning_starts: s.learning_starts.unwrap_or(if for_irl { 1_000 } else { 10_000 }),
         update_to_data: positive_real("sac.update_to_data", s.update_to_data.unwrap_or(1.0))?,
         rate_tolerance: s.rate_tolerance.unwrap_or(1_000),
         push_every: positive("sac.push_every", s.push_every.unwrap_or(100) as u64)? as u32,
@@ -175,6 +421,10 @@ fn finite(field: &str, v: f64) -> Result<f64, SpecError> {
     if v.is_finite() { Ok(v) } else { Err(bad(field, format!("must be a finite number, got {v}"))) }
 }
 
+fn non_negative(field: &str, v: f64) -> Result<f64, SpecError> {
+    if v.is_finite() && v >= 0.0 { Ok(v) } else { Err(bad(field, format!("must be zero or positive, got {v}"))) }
+}
+
 fn positive_real(field: &str, v: f64) -> Result<f64, SpecError> {
     if v.is_finite() && v > 0.0 { Ok(v) } else { Err(bad(field, format!("must be a positive number, got {v}"))) }
 }
@@ -183,15 +433,54 @@ fn in_range(field: &str, v: f64, shown: &str, ok: impl Fn(f64) -> bool) -> Resul
     if v.is_finite() && ok(v) { Ok(v) } else { Err(bad(field, format!("must be in {shown}, got {v}"))) }
 }
 
-impl From<&RlSpec> for JobSpec {
+impl From<&ResolvedSpec> for JobSpec {
     /// The resolved spec with every field explicit, as echoed to `spec.toml` and `GetJob`.
-    fn from(s: &RlSpec) -> Self {
+    fn from(s: &ResolvedSpec) -> Self {
+        let kind = serde_json::to_value(s.kind).ok().and_then(|v| v.as_str().map(str::to_string)).unwrap_or_default();
+        let irl = s.irl.as_ref();
         JobSpec {
-            kind: "rl".into(),
+            kind,
             name: Some(s.name.clone()),
             env: s.env.clone(),
             seed: Some(s.seed),
-            total_env_steps: Some(s.total_env_steps),
+            // Derived for irl jobs, so not echoed there.
+            total_env_steps: irl.is_none().then_some(s.total_env_steps),
+            algorithm: irl.map(|i| algorithm_name(i.algorithm).to_string()),
+            dataset: irl.map(|i| i.dataset.clone()),
+            expert_trajs: irl.map(|i| i.expert_trajs),
+            horizon: (s.horizon > 0).then_some(s.horizon),
+            irl: irl.map(|i| IrlSpec {
+                iterations: Some(i.iterations),
+                sac_steps_per_iter: Some(i.sac_steps_per_iter),
+                agent_trajs_per_iter: Some(i.agent_trajs_per_iter),
+                disc_iters: Some(i.disc_iters),
+                disc_batch: Some(i.disc_batch),
+                reward_steps_per_iter: Some(i.reward_steps_per_iter),
+                reward_lr: Some(i.reward_lr),
+                reward_weight_decay: Some(i.reward_weight_decay),
+                cov_with_expert: Some(i.cov_with_expert),
+                resample_episodes: Some(i.resample_episodes),
+                eval_every: Some(i.eval_every),
+                constraint: Some(match i.constraint { Constraint::WeightClip => "weight-clip", Constraint::GradientPenalty => "gradient-penalty" }.into()),
+                divergence: i.divergence.map(|d| serde_json::to_value(d).ok().and_then(|v| v.as_str().map(str::to_string)).unwrap_or_default()),
+                reward_source: Some(match i.reward_source { RewardSource::Reward => "reward", RewardSource::Critic => "critic" }.into()),
+            }),
+            critic: irl.map(|i| CriticSpec {
+                optimizer: Some(i.critic.optimizer.clone()),
+                lr: Some(i.critic.lr),
+                weight_decay: Some(i.critic.weight_decay),
+                clip: Some(i.critic.clip),
+                lambda: Some(i.critic.lambda),
+                blocks: Some(i.critic.blocks),
+                hidden: Some(i.critic.hidden),
+            }),
+            reward: irl.map(|i| RewardSpec { hidden: Some(i.reward_hidden) }),
+            collect: s.collect.as_ref().map(|c| CollectSpec {
+                job: Some(c.job.clone()),
+                checkpoint: c.checkpoint.clone(),
+                episodes: Some(c.episodes),
+                deterministic: Some(c.deterministic),
+            }),
             sac: Some(SacSpec {
                 hidden: s.sac.hidden.clone(),
                 lr: Some(s.sac.lr),
@@ -222,6 +511,14 @@ impl From<&RlSpec> for JobSpec {
     }
 }
 
+pub fn algorithm_name(a: Algorithm) -> &'static str {
+    match a {
+        Algorithm::StIrl => "st-irl",
+        Algorithm::MaxEntIrl => "maxent-irl",
+        Algorithm::FIrl => "f-irl",
+    }
+}
+
 /// Parses a TOML job spec into the wire type; unknown keys are refused with their name.
 pub fn parse_toml(text: &str) -> Result<JobSpec, String> {
     toml::from_str(text).map_err(|e| e.to_string().trim().replace('\n', " "))
@@ -235,9 +532,13 @@ mod tests {
         parse_toml(toml).unwrap()
     }
 
+    fn resolve_offline(s: &JobSpec) -> Result<ResolvedSpec, SpecError> {
+        resolve(s, None)
+    }
+
     #[test]
     fn defaults_are_the_sb3_values() {
-        let s = resolve(&spec("kind = \"rl\"\nenv = \"Hopper-v5\"")).unwrap();
+        let s = resolve_offline(&spec("kind = \"rl\"\nenv = \"Hopper-v5\"")).unwrap();
         assert_eq!(s.sac.hidden, [256, 256]);
         assert_eq!((s.sac.lr, s.sac.batch_size, s.sac.buffer_size, s.sac.gamma, s.sac.tau), (3e-4, 256, 1_000_000, 0.99, 0.005));
         assert_eq!((s.sac.alpha, s.sac.initial_alpha, s.sac.learning_starts, s.sac.update_to_data), (None, 1.0, 10_000, 1.0));
@@ -245,13 +546,13 @@ mod tests {
 
     #[test]
     fn resolving_the_echoed_spec_is_idempotent() {
-        let s = resolve(&spec("kind = \"rl\"\nenv = \"Hopper-v5\"\n[sac]\nalpha = 0.2")).unwrap();
-        assert_eq!(resolve(&JobSpec::from(&s)).unwrap(), s);
+        let s = resolve_offline(&spec("kind = \"rl\"\nenv = \"Hopper-v5\"\n[sac]\nalpha = 0.2")).unwrap();
+        assert_eq!(resolve_offline(&JobSpec::from(&s)).unwrap(), s);
     }
 
     #[test]
     fn a_negative_learning_rate_names_the_field() {
-        let err = resolve(&spec("kind = \"rl\"\nenv = \"Hopper-v5\"\n[sac]\nlr = -0.001")).unwrap_err();
+        let err = resolve_offline(&spec("kind = \"rl\"\nenv = \"Hopper-v5\"\n[sac]\nlr = -0.001")).unwrap_err();
         assert_eq!(err.to_string(), "sac.lr: must be a positive number, got -0.001");
     }
 
@@ -263,8 +564,8 @@ mod tests {
 
     #[test]
     fn an_unknown_kind_lists_the_known_ones() {
-        let err = resolve(&spec("kind = \"dqn\"\nenv = \"Hopper-v5\"")).unwrap_err();
-        assert_eq!(err.to_string(), "kind: unknown job kind `dqn`; expected one of: rl");
+        let err = resolve_offline(&spec("kind = \"dqn\"\nenv = \"Hopper-v5\"")).unwrap_err();
+        assert_eq!(err.to_string(), "kind: unknown job kind `dqn`; expected one of: rl, collect, irl");
     }
 
     #[test]
@@ -276,7 +577,7 @@ mod tests {
             ("[learner]\ndevice = \"tpu\"", "learner.device"),
             ("total_env_steps = 100", "sac.learning_starts"),
         ] {
-            let err = resolve(&spec(&format!("kind = \"rl\"\nenv = \"Hopper-v5\"\n{toml}"))).unwrap_err();
+            let err = resolve_offline(&spec(&format!("kind = \"rl\"\nenv = \"Hopper-v5\"\n{toml}"))).unwrap_err();
             assert_eq!(err.field, field, "{toml}: {err}");
         }
     }
@@ -294,7 +595,7 @@ mod tests {
                 } else if path.extension().is_some_and(|e| e == "toml") {
                     let text = std::fs::read_to_string(&path).unwrap();
                     let spec = parse_toml(&text).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
-                    resolve(&spec).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+                    resolve_offline(&spec).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
                     seen += 1;
                 }
             }

@@ -5,7 +5,7 @@ use std::time::{Duration, Instant};
 use stirl_proto::v1::{server_message::Msg, ServerMessage};
 use tokio::sync::mpsc;
 
-use super::runtime::EvalRequest;
+use super::runtime::RolloutRequest;
 
 pub type Outbox = mpsc::Sender<Result<ServerMessage, tonic::Status>>;
 
@@ -24,7 +24,8 @@ pub struct CollectTask {
 #[derive(Debug, Clone)]
 pub enum Pending {
     Describe { job_id: String },
-    Eval { job_id: String, request: EvalRequest },
+    /// An EVAL or TRAJECTORIES task; `received` counts trajectories so far.
+    Rollout { job_id: String, request: RolloutRequest, received: u32 },
 }
 
 pub struct Worker {
@@ -48,7 +49,7 @@ impl Worker {
     }
 
     pub fn has_eval(&self) -> bool {
-        self.pending.values().any(|p| matches!(p, Pending::Eval { .. }))
+        self.pending.values().any(|p| matches!(p, Pending::Rollout { .. }))
     }
 }
 

@@ -5,12 +5,13 @@
 use super::replay::{ReplayRing, Rows};
 use super::sac::{Losses, Sac, SacConfig};
 use super::weights::to_safetensors;
-use crate::jobs::runtime::{lock, DecodedBatch, EnvInfo, EvalOutcome, EvalRequest, JobRuntime, LearnerMsg, Policy};
+use crate::irl::trainer::{IrlLosses, IrlTrainer};
+use crate::jobs::runtime::{lock, DecodedBatch, EnvInfo, EpisodeData, EvalOutcome, JobRuntime, LearnerMsg, Policy, RolloutKind, RolloutRequest};
 use crate::jobs::service::Service;
 use crate::jobs::spec::parse_device;
 use crate::jobs::state::JobState;
 use crate::metrics::run_log::RunLog;
-use crate::store::checkpoint::{self, Manifest};
+use crate::store::checkpoint::{self, Manifest, RewardManifest};
 use rand::SeedableRng;
 use std::collections::VecDeque;
 use std::sync::atomic::Ordering;
@@ -18,6 +19,7 @@ use std::sync::mpsc::{Receiver, RecvTimeoutError, TryRecvError};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 use stirl_proto::v1::Progress;
+use tch::Tensor;
 
 /// Log the losses every this many gradient steps.
 const LOSS_EVERY: u64 = 100;
@@ -77,6 +79,19 @@ struct Learner<'a> {
     last_losses: Losses,
     window: (Instant, u64, u64),
     last_publish: Instant,
+    irl: Option<IrlRun>,
+}
+
+/// The IRL outer loop's state (ALGORITHMS.md §4).
+struct IrlRun {
+    trainer: IrlTrainer,
+    iteration: u32,
+    /// Policy version of the agent trajectories requested and not yet all here.
+    awaiting: Option<u64>,
+    episodes: Vec<EpisodeData>,
+    /// Returns of the uniformly random policy (version 0), for `normalized_score`.
+    random_returns: Vec<f64>,
+    last: IrlLosses,
 }
 
 impl<'a> Learner<'a> {
@@ -98,6 +113,20 @@ impl<'a> Learner<'a> {
         };
         let capacity = spec.sac.buffer_size.min(spec.total_env_steps + spec.rollout.batch_steps as u64) as usize;
         let log = RunLog::create(&service.run_dir(&job.id)).map_err(|e| format!("cannot create the metric files: {e}"))?;
+        let irl = match &spec.irl {
+            Some(settings) => {
+                let expert = expert_states(service, settings, env)?;
+                Some(IrlRun {
+                    trainer: IrlTrainer::new(settings.clone(), expert, device),
+                    iteration: 0,
+                    awaiting: None,
+                    episodes: Vec::new(),
+                    random_returns: Vec::new(),
+                    last: IrlLosses::default(),
+                })
+            }
+            None => None,
+        };
         Ok(Self {
             service,
             job,
@@ -120,11 +149,16 @@ impl<'a> Learner<'a> {
             last_losses: Losses::default(),
             window: (Instant::now(), 0, 0),
             last_publish: Instant::now(),
+            irl,
         })
     }
 
     fn run(&mut self, rx: &Receiver<LearnerMsg>) -> Result<Outcome, String> {
         let limiter = self.job.limiter;
+        if self.irl.is_some() {
+            // The uniformly random policy's return, the zero of `normalized_score`.
+            self.request_trajectories(0, self.job.spec.eval.episodes, false);
+        }
         let batch_size = self.job.spec.sac.batch_size as usize;
         loop {
             let can_update = self.updates < limiter.updates_due(self.steps) && self.ring.len() >= batch_size;
@@ -148,6 +182,7 @@ impl<'a> Learner<'a> {
                         return Ok(Outcome::Succeeded);
                     }
                 }
+                Some(LearnerMsg::Episode(e)) => self.on_episode(e)?,
                 Some(LearnerMsg::Cancel) => {
                     self.log.flush().map_err(io)?;
                     return Ok(Outcome::Cancelled);
@@ -159,7 +194,11 @@ impl<'a> Learner<'a> {
                 None if can_update => self.update()?,
                 None => {}
             }
-            self.schedule_evals()?;
+            if self.irl.is_some() {
+                self.schedule_irl()?;
+            } else {
+                self.schedule_evals()?;
+            }
             if self.last_publish.elapsed() >= PUBLISH_EVERY {
                 self.publish().map_err(io)?;
             }
@@ -192,7 +231,12 @@ impl<'a> Learner<'a> {
             next_obs: batch.next_obs.to_device(self.device),
             terminated: batch.terminated.to_device(self.device),
         };
-        let rewards = batch.rewards.shallow_clone();
+        // IRL jobs relabel with the current reward, scoring the state the action
+        // was taken in (f-IRL's `prev_obs` convention); the stored reward is unused.
+        let rewards = match &self.irl {
+            Some(irl) => irl.trainer.relabel(&batch.obs),
+            None => batch.rewards.shallow_clone(),
+        };
         self.last_losses = self.sac.update(&batch, &rewards);
         self.updates += 1;
         self.job.counters.updates.store(self.updates, Ordering::Relaxed);
@@ -240,8 +284,78 @@ impl<'a> Learner<'a> {
     fn request_eval(&mut self, policy_version: u64) {
         self.evals_requested += 1;
         let seed = self.job.spec.seed.wrapping_add(10_000_000 + self.evals_requested * 1_000);
-        lock(&self.job.evals).push_back(EvalRequest { policy_version, episodes: self.job.spec.eval.episodes, seed });
+        lock(&self.job.rollouts).push_back(RolloutRequest { policy_version, episodes: self.job.spec.eval.episodes, seed, kind: RolloutKind::Eval });
         self.service.wake.notify_one();
+    }
+
+    fn request_trajectories(&mut self, policy_version: u64, episodes: u32, deterministic: bool) {
+        self.evals_requested += 1;
+        let seed = self.job.spec.seed.wrapping_add(20_000_000 + self.evals_requested * 1_000);
+        let kind = RolloutKind::Trajectories { deterministic, horizon: self.job.spec.horizon };
+        lock(&self.job.rollouts).push_back(RolloutRequest { policy_version, episodes, seed, kind });
+        self.service.wake.notify_one();
+    }
+
+    /// Ends the SAC phase of an IRL iteration once its env steps are in and paid for.
+    fn schedule_irl(&mut self) -> Result<(), String> {
+        let cap = self.job.counters.cap.load(Ordering::Relaxed);
+        let ready = self.steps >= cap && self.updates >= self.job.limiter.updates_due(cap);
+        let Some(irl) = self.irl.as_ref() else { return Ok(()) };
+        if ready && irl.awaiting.is_none() && self.final_version.is_none() {
+            let v = self.push_policy()?;
+            let n = self.job.spec.irl.as_ref().map_or(10, |s| s.agent_trajs_per_iter);
+            self.request_trajectories(v, n, false);
+            if let Some(irl) = self.irl.as_mut() {
+                irl.awaiting = Some(v);
+            }
+        }
+        Ok(())
+    }
+
+    fn on_episode(&mut self, e: EpisodeData) -> Result<(), String> {
+        let Some(settings) = self.job.spec.irl.clone() else { return Ok(()) };
+        let Some(irl) = self.irl.as_mut() else { return Ok(()) };
+        if e.policy_version == 0 {
+            irl.random_returns.push(e.episode_return);
+            return Ok(());
+        }
+        if irl.awaiting.is_none_or(|v| e.policy_version < v) {
+            return Ok(());
+        }
+        irl.episodes.push(e);
+        if irl.episodes.len() < settings.agent_trajs_per_iter as usize {
+            return Ok(());
+        }
+        // States s_1..s_T of each trajectory, as the expert data holds them.
+        let (n, t, d) = (irl.episodes.len() as i64, self.job.spec.horizon as i64, self.env.obs_dim as i64);
+        let states: Vec<f32> = irl.episodes.iter().flat_map(|ep| ep.obs[d as usize..].iter().copied()).collect();
+        let agent = Tensor::from_slice(&states).view([n, t, d]);
+        irl.episodes.clear();
+        irl.awaiting = None;
+        irl.last = irl.trainer.iterate(&agent, &mut self.rng);
+        irl.iteration += 1;
+        let (iteration, last) = (irl.iteration, irl.last);
+        self.log.scalar("irl/iteration", self.steps, iteration as f64).map_err(io)?;
+        if let Some(w) = last.wasserstein {
+            self.log.scalar("irl/wasserstein", self.steps, w).map_err(io)?;
+        }
+        if let Some(c) = last.critic {
+            self.log.scalar("losses/critic", self.steps, c).map_err(io)?;
+        }
+        self.log.scalar("losses/reward", self.steps, last.reward).map_err(io)?;
+        if iteration >= settings.iterations {
+            let v = self.push_policy()?;
+            self.final_version = Some(v);
+            self.request_eval(v);
+        } else {
+            self.job.counters.cap.fetch_add(settings.sac_steps_per_iter, Ordering::Relaxed);
+            self.service.wake.notify_one();
+            if iteration % settings.eval_every == 0 {
+                let v = self.push_policy()?;
+                self.request_eval(v);
+            }
+        }
+        Ok(())
     }
 
     /// Logs and checkpoints an evaluation; true when it was the final one.
@@ -255,6 +369,18 @@ impl<'a> Learner<'a> {
         if !e.successes.is_empty() {
             let rate = e.successes.iter().filter(|&&s| s).count() as f64 / e.successes.len() as f64;
             self.log.scalar("eval/success_rate", self.steps, rate).map_err(io)?;
+        }
+        if let (Some(settings), Some(irl)) = (&self.job.spec.irl, &self.irl) {
+            let expert = settings.expert_return;
+            if expert.is_finite() && expert > 0.0 {
+                self.log.scalar("eval/expert_ratio", self.steps, (mean / expert).min(1.0)).map_err(io)?;
+            }
+            if !irl.random_returns.is_empty() {
+                let random = irl.random_returns.iter().sum::<f64>() / irl.random_returns.len() as f64;
+                if (expert - random).abs() > 1e-9 {
+                    self.log.scalar("eval/normalized_score", self.steps, (mean - random) / (expert - random)).map_err(io)?;
+                }
+            }
         }
         tracing::info!(job = %self.job.id, env_steps = self.steps, policy = e.policy_version, "eval return {mean:.1} ± {std:.1}");
         self.last_eval = Some(mean);
@@ -278,21 +404,41 @@ impl<'a> Learner<'a> {
             policy_version: self.version,
             alpha: self.sac.alpha(),
             eval_return,
+            reward: None,
             files: vec![
                 ("policy.safetensors".into(), "actor state_dict (fc*, mu, log_std)".into()),
                 ("sac.safetensors".into(), "actor, qf, qf_target, log_alpha and Adam moments".into()),
             ],
         };
+        let mut files = vec![("policy.safetensors".to_string(), actor), ("sac.safetensors".to_string(), full)];
+        let mut manifest = manifest;
+        if let Some(irl) = &self.irl {
+            files.push(("reward.safetensors".into(), to_safetensors(&irl.trainer.reward_state(), None).map_err(|e| e.to_string())?));
+            files.push(("irl.safetensors".into(), to_safetensors(&irl.trainer.named_state(), None).map_err(|e| e.to_string())?));
+            manifest.files.push(("reward.safetensors".into(), "learned reward r_θ state_dict (fc1, fc2, fc3), clamped to ±10".into()));
+            manifest.files.push(("irl.safetensors".into(), "reward, critic and their optimiser moments".into()));
+            manifest.reward = self.job.spec.irl.as_ref().map(|s| RewardManifest {
+                algorithm: crate::jobs::spec::algorithm_name(s.algorithm).to_string(),
+                hidden: s.reward_hidden,
+                dataset: s.dataset.clone(),
+                expert_trajs: s.expert_trajs,
+                iteration: irl.iteration,
+            });
+        }
         let dir = self.service.run_dir(&self.job.id).join("checkpoints");
-        let written = checkpoint::write(&dir, &manifest, &[("policy.safetensors".into(), actor), ("sac.safetensors".into(), full)]).map_err(io)?;
+        let written = checkpoint::write(&dir, &manifest, &files).map_err(io)?;
         let folder = written.file_name().and_then(|n| n.to_str()).unwrap_or_default().to_string();
         if let Some(r) = eval_return {
             if self.best_eval.as_ref().is_none_or(|(best, _)| r > *best) {
                 self.best_eval = Some((r, folder.clone()));
             }
         }
-        for file in ["policy.safetensors", "sac.safetensors", "manifest.json"] {
-            let kind = if file == "manifest.json" { "manifest" } else { "checkpoint" };
+        for file in files.iter().map(|(f, _)| f.as_str()).chain(["manifest.json"]) {
+            let kind = match file {
+                "manifest.json" => "manifest",
+                "reward.safetensors" => "reward",
+                _ => "checkpoint",
+            };
             self.service.register_artifact(&self.job.id, &format!("checkpoints/{folder}/{file}"), kind).map_err(|e| e.to_string())?;
         }
         let best = self.best_eval.as_ref().map(|(_, f)| f.as_str());
@@ -348,6 +494,18 @@ impl<'a> Learner<'a> {
         self.service.publish(self.job, progress, metrics, self.best_eval.as_ref().map(|(r, _)| *r));
         Ok(())
     }
+}
+
+/// The first `expert_trajs` trajectories of the job's dataset, `[N, T, d]`.
+fn expert_states(service: &Service, settings: &crate::jobs::spec::IrlSettings, env: &EnvInfo) -> Result<Tensor, String> {
+    let dir = service.config.data_dir.join("datasets");
+    let meta = crate::store::dataset::read_meta(&dir, &settings.dataset).map_err(|e| format!("dataset `{}`: {e}", settings.dataset))?;
+    let states = crate::store::dataset::read_states(&dir, &meta).map_err(|e| format!("dataset `{}`: {e}", settings.dataset))?;
+    crate::store::dataset::check_states(&states, env.obs_dim, &meta.env).map_err(|e| format!("dataset `{}`: {e}", settings.dataset))?;
+    let (_, t, d) = states.dim();
+    let n = settings.expert_trajs as usize;
+    let flat: Vec<f32> = states.iter().take(n * t * d).copied().collect();
+    Ok(Tensor::from_slice(&flat).view([n as i64, t as i64, d as i64]))
 }
 
 fn io(e: std::io::Error) -> String {

@@ -4,6 +4,7 @@
 //! talks to it through channels.
 
 pub mod actor;
+pub mod collect;
 pub mod optim;
 pub mod learner;
 pub mod polyak;

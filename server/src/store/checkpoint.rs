@@ -20,8 +20,22 @@ pub struct Manifest {
     pub policy_version: u64,
     pub alpha: f64,
     pub eval_return: Option<f64>,
+    /// Set for IRL jobs: what the learned reward is and where it came from.
+    #[serde(default)]
+    pub reward: Option<RewardManifest>,
     /// File name → what it holds.
     pub files: Vec<(String, String)>,
+}
+
+/// The learned reward of an IRL checkpoint (ALGORITHMS.md §6): enough to load it
+/// on its own for transfer, or in PyTorch.
+#[derive(Debug, Clone, Serialize, serde::Deserialize, PartialEq)]
+pub struct RewardManifest {
+    pub algorithm: String,
+    pub hidden: u32,
+    pub dataset: String,
+    pub expert_trajs: u32,
+    pub iteration: u32,
 }
 
 /// Folder name of the checkpoint at `env_steps`.
@@ -81,6 +95,7 @@ mod tests {
             policy_version: 1,
             alpha: 0.2,
             eval_return: None,
+            reward: None,
             files: vec![("policy.safetensors".into(), "actor".into())],
         }
     }

@@ -8,6 +8,7 @@ use std::path::Path;
 use std::sync::Mutex;
 
 use crate::jobs::state::JobState;
+use crate::store::dataset::DatasetMeta;
 
 #[derive(Debug, thiserror::Error)]
 pub enum RegistryError {
@@ -64,6 +65,12 @@ CREATE TABLE IF NOT EXISTS artifacts (
     size_bytes INTEGER NOT NULL,
     created_ms INTEGER NOT NULL,
     PRIMARY KEY (job_id, name)
+);
+CREATE TABLE IF NOT EXISTS datasets (
+    id TEXT PRIMARY KEY,
+    env TEXT NOT NULL,
+    meta_json TEXT NOT NULL,
+    created_ms INTEGER NOT NULL
 );
 CREATE TABLE IF NOT EXISTS workers (
     worker_id TEXT PRIMARY KEY,
@@ -152,6 +159,26 @@ impl Registry {
             .query_map([job_id], |r| Ok(ArtifactRow { job_id: r.get(0)?, name: r.get(1)?, kind: r.get(2)?, size_bytes: r.get::<_, i64>(3)? as u64 }))?
             .collect::<Result<Vec<_>, _>>()?;
         Ok(rows)
+    }
+
+    /// Registers a dataset whose files are already complete on disk.
+    pub fn put_dataset(&self, meta: &DatasetMeta) -> Result<(), RegistryError> {
+        let json = serde_json::to_string(meta).map_err(|e| RegistryError::Corrupt(meta.id.clone(), e.to_string()))?;
+        self.conn().execute("INSERT INTO datasets (id, env, meta_json, created_ms) VALUES (?1, ?2, ?3, ?4)", params![meta.id, meta.env, json, now_ms()])?;
+        Ok(())
+    }
+
+    pub fn dataset(&self, id: &str) -> Result<Option<DatasetMeta>, RegistryError> {
+        let conn = self.conn();
+        let json: Option<String> = conn.query_row("SELECT meta_json FROM datasets WHERE id = ?1", [id], |r| r.get(0)).optional()?;
+        json.map(|j| serde_json::from_str(&j).map_err(|e| RegistryError::Corrupt(id.to_string(), e.to_string()))).transpose()
+    }
+
+    pub fn datasets(&self) -> Result<Vec<DatasetMeta>, RegistryError> {
+        let conn = self.conn();
+        let mut stmt = conn.prepare_cached("SELECT id, meta_json FROM datasets ORDER BY created_ms, id")?;
+        let rows = stmt.query_map([], |r| Ok((r.get::<_, String>(0)?, r.get::<_, String>(1)?)))?.collect::<Result<Vec<_>, _>>()?;
+        rows.into_iter().map(|(id, j)| serde_json::from_str(&j).map_err(|e| RegistryError::Corrupt(id, e.to_string()))).collect()
     }
 
     pub fn worker_seen(&self, worker_id: &str, incarnation: &str, env_count: usize) -> Result<(), RegistryError> {

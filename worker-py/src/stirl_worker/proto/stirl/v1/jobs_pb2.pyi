@@ -23,7 +23,7 @@ JOB_STATE_FAILED: JobState
 JOB_STATE_CANCELLED: JobState
 
 class JobSpec(_message.Message):
-    __slots__ = ("kind", "name", "env", "seed", "total_env_steps", "sac", "rollout", "eval", "learner")
+    __slots__ = ("kind", "name", "env", "seed", "total_env_steps", "sac", "rollout", "eval", "learner", "algorithm", "dataset", "expert_trajs", "horizon", "irl", "critic", "reward", "collect")
     KIND_FIELD_NUMBER: _ClassVar[int]
     NAME_FIELD_NUMBER: _ClassVar[int]
     ENV_FIELD_NUMBER: _ClassVar[int]
@@ -33,6 +33,14 @@ class JobSpec(_message.Message):
     ROLLOUT_FIELD_NUMBER: _ClassVar[int]
     EVAL_FIELD_NUMBER: _ClassVar[int]
     LEARNER_FIELD_NUMBER: _ClassVar[int]
+    ALGORITHM_FIELD_NUMBER: _ClassVar[int]
+    DATASET_FIELD_NUMBER: _ClassVar[int]
+    EXPERT_TRAJS_FIELD_NUMBER: _ClassVar[int]
+    HORIZON_FIELD_NUMBER: _ClassVar[int]
+    IRL_FIELD_NUMBER: _ClassVar[int]
+    CRITIC_FIELD_NUMBER: _ClassVar[int]
+    REWARD_FIELD_NUMBER: _ClassVar[int]
+    COLLECT_FIELD_NUMBER: _ClassVar[int]
     kind: str
     name: str
     env: str
@@ -42,7 +50,82 @@ class JobSpec(_message.Message):
     rollout: RolloutSpec
     eval: EvalSpec
     learner: LearnerSpec
-    def __init__(self, kind: _Optional[str] = ..., name: _Optional[str] = ..., env: _Optional[str] = ..., seed: _Optional[int] = ..., total_env_steps: _Optional[int] = ..., sac: _Optional[_Union[SacSpec, _Mapping]] = ..., rollout: _Optional[_Union[RolloutSpec, _Mapping]] = ..., eval: _Optional[_Union[EvalSpec, _Mapping]] = ..., learner: _Optional[_Union[LearnerSpec, _Mapping]] = ...) -> None: ...
+    algorithm: str
+    dataset: str
+    expert_trajs: int
+    horizon: int
+    irl: IrlSpec
+    critic: CriticSpec
+    reward: RewardSpec
+    collect: CollectSpec
+    def __init__(self, kind: _Optional[str] = ..., name: _Optional[str] = ..., env: _Optional[str] = ..., seed: _Optional[int] = ..., total_env_steps: _Optional[int] = ..., sac: _Optional[_Union[SacSpec, _Mapping]] = ..., rollout: _Optional[_Union[RolloutSpec, _Mapping]] = ..., eval: _Optional[_Union[EvalSpec, _Mapping]] = ..., learner: _Optional[_Union[LearnerSpec, _Mapping]] = ..., algorithm: _Optional[str] = ..., dataset: _Optional[str] = ..., expert_trajs: _Optional[int] = ..., horizon: _Optional[int] = ..., irl: _Optional[_Union[IrlSpec, _Mapping]] = ..., critic: _Optional[_Union[CriticSpec, _Mapping]] = ..., reward: _Optional[_Union[RewardSpec, _Mapping]] = ..., collect: _Optional[_Union[CollectSpec, _Mapping]] = ...) -> None: ...
+
+class IrlSpec(_message.Message):
+    __slots__ = ("iterations", "sac_steps_per_iter", "agent_trajs_per_iter", "disc_iters", "disc_batch", "reward_steps_per_iter", "reward_lr", "reward_weight_decay", "cov_with_expert", "resample_episodes", "eval_every", "constraint", "divergence", "reward_source")
+    ITERATIONS_FIELD_NUMBER: _ClassVar[int]
+    SAC_STEPS_PER_ITER_FIELD_NUMBER: _ClassVar[int]
+    AGENT_TRAJS_PER_ITER_FIELD_NUMBER: _ClassVar[int]
+    DISC_ITERS_FIELD_NUMBER: _ClassVar[int]
+    DISC_BATCH_FIELD_NUMBER: _ClassVar[int]
+    REWARD_STEPS_PER_ITER_FIELD_NUMBER: _ClassVar[int]
+    REWARD_LR_FIELD_NUMBER: _ClassVar[int]
+    REWARD_WEIGHT_DECAY_FIELD_NUMBER: _ClassVar[int]
+    COV_WITH_EXPERT_FIELD_NUMBER: _ClassVar[int]
+    RESAMPLE_EPISODES_FIELD_NUMBER: _ClassVar[int]
+    EVAL_EVERY_FIELD_NUMBER: _ClassVar[int]
+    CONSTRAINT_FIELD_NUMBER: _ClassVar[int]
+    DIVERGENCE_FIELD_NUMBER: _ClassVar[int]
+    REWARD_SOURCE_FIELD_NUMBER: _ClassVar[int]
+    iterations: int
+    sac_steps_per_iter: int
+    agent_trajs_per_iter: int
+    disc_iters: int
+    disc_batch: int
+    reward_steps_per_iter: int
+    reward_lr: float
+    reward_weight_decay: float
+    cov_with_expert: bool
+    resample_episodes: int
+    eval_every: int
+    constraint: str
+    divergence: str
+    reward_source: str
+    def __init__(self, iterations: _Optional[int] = ..., sac_steps_per_iter: _Optional[int] = ..., agent_trajs_per_iter: _Optional[int] = ..., disc_iters: _Optional[int] = ..., disc_batch: _Optional[int] = ..., reward_steps_per_iter: _Optional[int] = ..., reward_lr: _Optional[float] = ..., reward_weight_decay: _Optional[float] = ..., cov_with_expert: _Optional[bool] = ..., resample_episodes: _Optional[int] = ..., eval_every: _Optional[int] = ..., constraint: _Optional[str] = ..., divergence: _Optional[str] = ..., reward_source: _Optional[str] = ...) -> None: ...
+
+class CriticSpec(_message.Message):
+    __slots__ = ("optimizer", "lr", "weight_decay", "clip", "blocks", "hidden")
+    OPTIMIZER_FIELD_NUMBER: _ClassVar[int]
+    LR_FIELD_NUMBER: _ClassVar[int]
+    WEIGHT_DECAY_FIELD_NUMBER: _ClassVar[int]
+    CLIP_FIELD_NUMBER: _ClassVar[int]
+    LAMBDA_FIELD_NUMBER: _ClassVar[int]
+    BLOCKS_FIELD_NUMBER: _ClassVar[int]
+    HIDDEN_FIELD_NUMBER: _ClassVar[int]
+    optimizer: str
+    lr: float
+    weight_decay: float
+    clip: float
+    blocks: int
+    hidden: int
+    def __init__(self, optimizer: _Optional[str] = ..., lr: _Optional[float] = ..., weight_decay: _Optional[float] = ..., clip: _Optional[float] = ..., blocks: _Optional[int] = ..., hidden: _Optional[int] = ..., **kwargs) -> None: ...
+
+class RewardSpec(_message.Message):
+    __slots__ = ("hidden",)
+    HIDDEN_FIELD_NUMBER: _ClassVar[int]
+    hidden: int
+    def __init__(self, hidden: _Optional[int] = ...) -> None: ...
+
+class CollectSpec(_message.Message):
+    __slots__ = ("job", "checkpoint", "episodes", "deterministic")
+    JOB_FIELD_NUMBER: _ClassVar[int]
+    CHECKPOINT_FIELD_NUMBER: _ClassVar[int]
+    EPISODES_FIELD_NUMBER: _ClassVar[int]
+    DETERMINISTIC_FIELD_NUMBER: _ClassVar[int]
+    job: str
+    checkpoint: str
+    episodes: int
+    deterministic: bool
+    def __init__(self, job: _Optional[str] = ..., checkpoint: _Optional[str] = ..., episodes: _Optional[int] = ..., deterministic: _Optional[bool] = ...) -> None: ...
 
 class SacSpec(_message.Message):
     __slots__ = ("hidden", "lr", "batch_size", "buffer_size", "gamma", "tau", "alpha", "initial_alpha", "target_entropy", "learning_starts", "update_to_data", "rate_tolerance", "push_every")
@@ -245,3 +328,45 @@ class ArtifactChunk(_message.Message):
     offset: int
     total_size: int
     def __init__(self, data: _Optional[bytes] = ..., offset: _Optional[int] = ..., total_size: _Optional[int] = ...) -> None: ...
+
+class Dataset(_message.Message):
+    __slots__ = ("id", "env", "horizon", "episodes", "obs_dim", "act_dim", "returns", "mean_return", "source", "seed", "state_only")
+    ID_FIELD_NUMBER: _ClassVar[int]
+    ENV_FIELD_NUMBER: _ClassVar[int]
+    HORIZON_FIELD_NUMBER: _ClassVar[int]
+    EPISODES_FIELD_NUMBER: _ClassVar[int]
+    OBS_DIM_FIELD_NUMBER: _ClassVar[int]
+    ACT_DIM_FIELD_NUMBER: _ClassVar[int]
+    RETURNS_FIELD_NUMBER: _ClassVar[int]
+    MEAN_RETURN_FIELD_NUMBER: _ClassVar[int]
+    SOURCE_FIELD_NUMBER: _ClassVar[int]
+    SEED_FIELD_NUMBER: _ClassVar[int]
+    STATE_ONLY_FIELD_NUMBER: _ClassVar[int]
+    id: str
+    env: str
+    horizon: int
+    episodes: int
+    obs_dim: int
+    act_dim: int
+    returns: _containers.RepeatedScalarFieldContainer[float]
+    mean_return: float
+    source: str
+    seed: int
+    state_only: bool
+    def __init__(self, id: _Optional[str] = ..., env: _Optional[str] = ..., horizon: _Optional[int] = ..., episodes: _Optional[int] = ..., obs_dim: _Optional[int] = ..., act_dim: _Optional[int] = ..., returns: _Optional[_Iterable[float]] = ..., mean_return: _Optional[float] = ..., source: _Optional[str] = ..., seed: _Optional[int] = ..., state_only: _Optional[bool] = ...) -> None: ...
+
+class ListDatasetsRequest(_message.Message):
+    __slots__ = ()
+    def __init__(self) -> None: ...
+
+class ListDatasetsResponse(_message.Message):
+    __slots__ = ("datasets",)
+    DATASETS_FIELD_NUMBER: _ClassVar[int]
+    datasets: _containers.RepeatedCompositeFieldContainer[Dataset]
+    def __init__(self, datasets: _Optional[_Iterable[_Union[Dataset, _Mapping]]] = ...) -> None: ...
+
+class GetDatasetRequest(_message.Message):
+    __slots__ = ("id",)
+    ID_FIELD_NUMBER: _ClassVar[int]
+    id: str
+    def __init__(self, id: _Optional[str] = ...) -> None: ...

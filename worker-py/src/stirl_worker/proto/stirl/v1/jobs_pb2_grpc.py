@@ -69,6 +69,16 @@ class JobServiceStub:
                 request_serializer=stirl_dot_v1_dot_jobs__pb2.DownloadArtifactRequest.SerializeToString,
                 response_deserializer=stirl_dot_v1_dot_jobs__pb2.ArtifactChunk.FromString,
                 _registered_method=True)
+        self.ListDatasets = channel.unary_unary(
+                '/stirl.v1.JobService/ListDatasets',
+                request_serializer=stirl_dot_v1_dot_jobs__pb2.ListDatasetsRequest.SerializeToString,
+                response_deserializer=stirl_dot_v1_dot_jobs__pb2.ListDatasetsResponse.FromString,
+                _registered_method=True)
+        self.GetDataset = channel.unary_unary(
+                '/stirl.v1.JobService/GetDataset',
+                request_serializer=stirl_dot_v1_dot_jobs__pb2.GetDatasetRequest.SerializeToString,
+                response_deserializer=stirl_dot_v1_dot_jobs__pb2.Dataset.FromString,
+                _registered_method=True)
 
 
 class JobServiceServicer:
@@ -119,6 +129,18 @@ class JobServiceServicer:
         context.set_details('Method not implemented!')
         raise NotImplementedError('Method not implemented!')
 
+    def ListDatasets(self, request, context):
+        """Missing associated documentation comment in .proto file."""
+        context.set_code(grpc.StatusCode.UNIMPLEMENTED)
+        context.set_details('Method not implemented!')
+        raise NotImplementedError('Method not implemented!')
+
+    def GetDataset(self, request, context):
+        """Missing associated documentation comment in .proto file."""
+        context.set_code(grpc.StatusCode.UNIMPLEMENTED)
+        context.set_details('Method not implemented!')
+        raise NotImplementedError('Method not implemented!')
+
 
 def add_JobServiceServicer_to_server(servicer, server):
     rpc_method_handlers = {
@@ -156,6 +178,16 @@ def add_JobServiceServicer_to_server(servicer, server):
                     servicer.DownloadArtifact,
                     request_deserializer=stirl_dot_v1_dot_jobs__pb2.DownloadArtifactRequest.FromString,
                     response_serializer=stirl_dot_v1_dot_jobs__pb2.ArtifactChunk.SerializeToString,
+            ),
+            'ListDatasets': grpc.unary_unary_rpc_method_handler(
+                    servicer.ListDatasets,
+                    request_deserializer=stirl_dot_v1_dot_jobs__pb2.ListDatasetsRequest.FromString,
+                    response_serializer=stirl_dot_v1_dot_jobs__pb2.ListDatasetsResponse.SerializeToString,
+            ),
+            'GetDataset': grpc.unary_unary_rpc_method_handler(
+                    servicer.GetDataset,
+                    request_deserializer=stirl_dot_v1_dot_jobs__pb2.GetDatasetRequest.FromString,
+                    response_serializer=stirl_dot_v1_dot_jobs__pb2.Dataset.SerializeToString,
             ),
     }
     generic_handler = grpc.method_handlers_generic_handler(
@@ -347,6 +379,60 @@ class JobService:
             '/stirl.v1.JobService/DownloadArtifact',
             stirl_dot_v1_dot_jobs__pb2.DownloadArtifactRequest.SerializeToString,
             stirl_dot_v1_dot_jobs__pb2.ArtifactChunk.FromString,
+            options,
+            channel_credentials,
+            insecure,
+            call_credentials,
+            compression,
+            wait_for_ready,
+            timeout,
+            metadata,
+            _registered_method=True)
+
+    @staticmethod
+    def ListDatasets(request,
+            target,
+            options=(),
+            channel_credentials=None,
+            call_credentials=None,
+            insecure=False,
+            compression=None,
+            wait_for_ready=None,
+            timeout=None,
+            metadata=None):
+        return grpc.experimental.unary_unary(
+            request,
+            target,
+            '/stirl.v1.JobService/ListDatasets',
+            stirl_dot_v1_dot_jobs__pb2.ListDatasetsRequest.SerializeToString,
+            stirl_dot_v1_dot_jobs__pb2.ListDatasetsResponse.FromString,
+            options,
+            channel_credentials,
+            insecure,
+            call_credentials,
+            compression,
+            wait_for_ready,
+            timeout,
+            metadata,
+            _registered_method=True)
+
+    @staticmethod
+    def GetDataset(request,
+            target,
+            options=(),
+            channel_credentials=None,
+            call_credentials=None,
+            insecure=False,
+            compression=None,
+            wait_for_ready=None,
+            timeout=None,
+            metadata=None):
+        return grpc.experimental.unary_unary(
+            request,
+            target,
+            '/stirl.v1.JobService/GetDataset',
+            stirl_dot_v1_dot_jobs__pb2.GetDatasetRequest.SerializeToString,
+            stirl_dot_v1_dot_jobs__pb2.Dataset.FromString,
             options,
             channel_credentials,
             insecure,

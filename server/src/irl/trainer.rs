@@ -1,0 +1,183 @@
+//! One job's IRL state and its per-iteration update (ALGORITHMS.md §4, steps 3–4):
+//! fit the critic (or discriminator) on expert against agent states, then take
+//! gradient steps on the reward.
+
+use super::covariance::{covariance_loss, maxent_loss};
+use super::discriminator::bce_loss;
+use super::nets::{ResNet, RewardNet, OUTPUT_CLAMP};
+use super::wasserstein::{clip_weights, critic_loss, gradient_penalty};
+use crate::jobs::spec::{Algorithm, Constraint, IrlSettings, RewardSource};
+use crate::learn::optim::{OptimConfig, Optimizer, Rule};
+use rand::seq::index::sample;
+use rand::Rng;
+use tch::{nn, Device, Kind, Tensor};
+
+/// Scalars of one IRL iteration, for logging.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct IrlLosses {
+    /// `W_est` (ST-IRL), on all agent states against all expert states.
+    pub wasserstein: Option<f64>,
+    /// Critic or discriminator loss of the last fitting step.
+    pub critic: Option<f64>,
+    pub reward: f64,
+}
+
+pub struct IrlTrainer {
+    settings: IrlSettings,
+    pub reward_vs: nn::VarStore,
+    pub reward: RewardNet,
+    reward_opt: Optimizer,
+    pub critic_vs: nn::VarStore,
+    pub critic: ResNet,
+    critic_opt: Optimizer,
+    /// `[N_E, T, d]`.
+    expert: Tensor,
+    device: Device,
+}
+
+fn critic_optimizer(s: &IrlSettings) -> OptimConfig {
+    let c = &s.critic;
+    let base = match c.optimizer.as_str() {
+        "rmsprop" => OptimConfig::rmsprop(c.lr),
+        "sgd" => OptimConfig::sgd(c.lr),
+        // WGAN-GP's Adam uses betas (0, 0.9).
+        _ if s.algorithm == Algorithm::StIrl && s.constraint == Constraint::GradientPenalty => {
+            OptimConfig { rule: Rule::Adam { beta1: 0.0, beta2: 0.9, eps: 1e-8 }, ..OptimConfig::adam(c.lr) }
+        }
+        _ => OptimConfig::adam(c.lr),
+    };
+    base.with_weight_decay(c.weight_decay)
+}
+
+impl IrlTrainer {
+    /// `expert` holds the expert states `s_1..s_T`, `[N_E, T, d]`.
+    pub fn new(settings: IrlSettings, expert: Tensor, device: Device) -> Self {
+        let obs_dim = expert.size()[2];
+        let reward_vs = nn::VarStore::new(device);
+        let reward = RewardNet::new(&reward_vs.root(), obs_dim, settings.reward_hidden as i64);
+        let reward_opt = Optimizer::new(&reward_vs, OptimConfig::adam(settings.reward_lr).with_weight_decay(settings.reward_weight_decay));
+        let critic_vs = nn::VarStore::new(device);
+        // The Wasserstein critic is unclamped; discriminator logits are clamped to ±10.
+        let clamp = (settings.algorithm != Algorithm::StIrl).then_some(OUTPUT_CLAMP);
+        let critic = ResNet::new(&critic_vs.root(), obs_dim, settings.critic.hidden as i64, settings.critic.blocks as usize, clamp);
+        let critic_opt = Optimizer::new(&critic_vs, critic_optimizer(&settings));
+        Self { reward_vs, reward, reward_opt, critic_vs, critic, critic_opt, expert: expert.to_device(device), settings, device }
+    }
+
+    /// The reward SAC trains on, for the states the actions were taken in.
+    pub fn relabel(&self, obs: &Tensor) -> Tensor {
+        tch::no_grad(|| match self.settings.reward_source {
+            RewardSource::Reward => self.reward.forward(obs),
+            RewardSource::Critic => self.critic.forward(obs),
+        })
+    }
+
+    fn flat_expert(&self) -> Tensor {
+        self.expert.flatten(0, 1)
+    }
+
+    /// One IRL iteration on this iteration's agent states `[N, T, d]`.
+    pub fn iterate(&mut self, agent: &Tensor, rng: &mut impl Rng) -> IrlLosses {
+        let agent = agent.to_device(self.device);
+        let mut losses = IrlLosses::default();
+        if self.settings.algorithm != Algorithm::MaxEntIrl {
+            losses.critic = Some(self.fit_critic(&agent.flatten(0, 1), rng));
+        }
+        if self.settings.algorithm == Algorithm::StIrl {
+            let w = tch::no_grad(|| -critic_loss(&self.critic.forward(&agent), &self.critic.forward(&self.expert)));
+            losses.wasserstein = Some(f64::try_from(w).unwrap_or(f64::NAN));
+        }
+        for _ in 0..self.settings.reward_steps_per_iter {
+            losses.reward = self.reward_step(&agent, rng);
+        }
+        losses
+    }
+
+    fn rows(&self, states: &Tensor, n: usize, rng: &mut impl Rng) -> Tensor {
+        let len = states.size()[0];
+        let idx: Vec<i64> = (0..n).map(|_| rng.random_range(0..len)).collect();
+        states.index_select(0, &Tensor::from_slice(&idx).to_device(self.device))
+    }
+
+    fn fit_critic(&mut self, agent: &Tensor, rng: &mut impl Rng) -> f64 {
+        let expert = self.flat_expert();
+        let batch = self.settings.disc_batch as usize;
+        let mut last = f64::NAN;
+        for _ in 0..self.settings.disc_iters {
+            let e = self.rows(&expert, batch, rng);
+            let a = self.rows(agent, batch, rng);
+            let loss = match (self.settings.algorithm, self.settings.constraint) {
+                (Algorithm::StIrl, Constraint::WeightClip) => critic_loss(&self.critic.forward(&a), &self.critic.forward(&e)),
+                (Algorithm::StIrl, Constraint::GradientPenalty) => {
+                    let eps = Tensor::rand([batch as i64], (Kind::Float, self.device));
+                    let critic = &self.critic;
+                    critic_loss(&critic.forward(&a), &critic.forward(&e)) + self.settings.critic.lambda * gradient_penalty(|x| critic.forward(x), &e, &a, &eps)
+                }
+                _ => bce_loss(&self.critic.forward(&e), &self.critic.forward(&a)),
+            };
+            self.critic_opt.minimize(&loss);
+            if self.settings.algorithm == Algorithm::StIrl && self.settings.constraint == Constraint::WeightClip {
+                clip_weights(&self.critic_vs, self.settings.critic.clip);
+            }
+            last = f64::try_from(&loss).unwrap_or(f64::NAN);
+        }
+        last
+    }
+
+    /// The covariance sample: the agent's trajectories, plus (f-IRL's quirk)
+    /// `resample_episodes` expert ones, with replacement when there are fewer.
+    fn covariance_sample(&self, agent: &Tensor, rng: &mut impl Rng) -> Tensor {
+        let n_expert = self.expert.size()[0] as usize;
+        let k = self.settings.resample_episodes as usize;
+        if !self.settings.cov_with_expert || k == 0 {
+            return agent.shallow_clone();
+        }
+        let idx: Vec<i64> = if n_expert < k {
+            (0..k).map(|_| rng.random_range(0..n_expert) as i64).collect()
+        } else {
+            sample(rng, n_expert, k).into_iter().map(|i| i as i64).collect()
+        };
+        let expert = self.expert.index_select(0, &Tensor::from_slice(&idx).to_device(self.device));
+        Tensor::cat(&[agent, &expert], 0)
+    }
+
+    fn reward_step(&mut self, agent: &Tensor, rng: &mut impl Rng) -> f64 {
+        let loss = match self.settings.algorithm {
+            Algorithm::MaxEntIrl => {
+                let horizon = agent.size()[1];
+                maxent_loss(&self.reward.forward(&agent.flatten(0, 1)), &self.reward.forward(&self.flat_expert()), horizon)
+            }
+            algorithm => {
+                let states = self.covariance_sample(agent, rng);
+                let scores = tch::no_grad(|| self.critic.forward(&states));
+                let h = match (algorithm, self.settings.divergence) {
+                    (Algorithm::FIrl, Some(d)) => d.h(&scores),
+                    _ => scores,
+                };
+                covariance_loss(&h, &self.reward.forward(&states))
+            }
+        };
+        self.reward_opt.minimize(&loss);
+        f64::try_from(&loss).unwrap_or(f64::NAN)
+    }
+
+    /// Reward net, critic and their optimiser state, by name, for checkpoints.
+    pub fn named_state(&self) -> Vec<(String, Tensor)> {
+        let mut all: Vec<(String, Tensor)> = Vec::new();
+        for (prefix, vs) in [("reward", &self.reward_vs), ("critic", &self.critic_vs)] {
+            let mut v: Vec<_> = vs.variables().into_iter().map(|(n, t)| (format!("{prefix}.{n}"), t)).collect();
+            v.sort_by(|a, b| a.0.cmp(&b.0));
+            all.extend(v);
+        }
+        all.extend(self.reward_opt.state().into_iter().map(|(n, t)| (format!("optim.reward.{n}"), t)));
+        all.extend(self.critic_opt.state().into_iter().map(|(n, t)| (format!("optim.critic.{n}"), t)));
+        all
+    }
+
+    /// The reward net alone, as a PyTorch `state_dict` (`fc1.weight`, …).
+    pub fn reward_state(&self) -> Vec<(String, Tensor)> {
+        let mut v: Vec<_> = self.reward_vs.variables().into_iter().collect();
+        v.sort_by(|a, b| a.0.cmp(&b.0));
+        v
+    }
+}

@@ -1,0 +1,106 @@
+//! The `collect` job: roll a policy checkpoint out on workers for N fixed-horizon
+//! episodes and write the demonstrations as a dataset (ALGORITHMS.md §10).
+
+use crate::jobs::runtime::{lock, EnvInfo, EpisodeData, JobRuntime, LearnerMsg, Policy, RolloutKind, RolloutRequest};
+use crate::jobs::service::Service;
+use crate::jobs::spec::CollectSettings;
+use crate::jobs::state::JobState;
+use crate::store::checkpoint::Manifest;
+use crate::store::dataset::{self, DatasetMeta, Rollouts};
+use ndarray::{Array1, Array2, Array3};
+use std::path::PathBuf;
+use std::sync::mpsc::Receiver;
+use std::sync::Arc;
+
+pub fn spawn(service: Arc<Service>, job: Arc<JobRuntime>, env: EnvInfo, rx: Receiver<LearnerMsg>) -> std::thread::JoinHandle<()> {
+    std::thread::Builder::new()
+        .name(format!("collect-{}", job.id))
+        .spawn(move || {
+            let (state, reason) = match run(&service, &job, &env, &rx) {
+                Ok(Some(id)) => {
+                    tracing::info!(job = %job.id, dataset = %id, "dataset written");
+                    (JobState::Succeeded, format!("wrote dataset {id}"))
+                }
+                Ok(None) => (JobState::Cancelled, "cancelled by request".into()),
+                Err(e) => (JobState::Failed, e),
+            };
+            service.finish(&job.id, state, &reason);
+        })
+        .expect("the OS can start a thread")
+}
+
+/// The checkpoint folder a collect job rolls out: the named one, or the source job's best.
+pub fn checkpoint_dir(service: &Service, c: &CollectSettings) -> Result<PathBuf, String> {
+    let checkpoints = service.run_dir(&c.job).join("checkpoints");
+    let folder = match &c.checkpoint {
+        Some(f) => f.clone(),
+        None => std::fs::read_to_string(checkpoints.join("best.txt"))
+            .map(|s| s.trim().to_string())
+            .map_err(|_| format!("collect.job: job `{}` has no evaluated checkpoint yet", c.job))?,
+    };
+    let dir = checkpoints.join(&folder);
+    if folder.contains('/') || folder.contains("..") || !dir.join("policy.safetensors").is_file() {
+        return Err(format!("collect.checkpoint: job `{}` has no checkpoint `{folder}`", c.job));
+    }
+    Ok(dir)
+}
+
+fn run(service: &Service, job: &JobRuntime, env: &EnvInfo, rx: &Receiver<LearnerMsg>) -> Result<Option<String>, String> {
+    let c = job.spec.collect.clone().ok_or("collect settings missing")?;
+    let dir = checkpoint_dir(service, &c)?;
+    let manifest: Manifest = serde_json::from_slice(&std::fs::read(dir.join("manifest.json")).map_err(|e| e.to_string())?).map_err(|e| e.to_string())?;
+    if (manifest.obs_dim, manifest.act_dim) != (env.obs_dim, env.act_dim) {
+        return Err(format!(
+            "collect.job: the checkpoint's policy has obs/act dims {}/{} but `{}` has {}/{}",
+            manifest.obs_dim, manifest.act_dim, job.spec.env, env.obs_dim, env.act_dim
+        ));
+    }
+    let horizon = match (job.spec.horizon, env.max_episode_steps) {
+        (0, 0) => return Err(format!("horizon: `{}` has no time limit; set horizon in the spec", job.spec.env)),
+        (0, h) | (h, _) => h,
+    };
+    let weights = std::fs::read(dir.join("policy.safetensors")).map_err(|e| e.to_string())?;
+    job.policy.send_replace(Policy { version: 1, weights: Arc::new(weights) });
+    let kind = RolloutKind::Trajectories { deterministic: c.deterministic, horizon };
+    lock(&job.rollouts).push_back(RolloutRequest { policy_version: 1, episodes: c.episodes, seed: job.spec.seed, kind });
+    service.wake.notify_one();
+
+    let mut episodes: Vec<EpisodeData> = Vec::new();
+    while episodes.len() < c.episodes as usize {
+        match rx.recv().map_err(|_| "the server dropped the job".to_string())? {
+            LearnerMsg::Episode(e) => episodes.push(e),
+            LearnerMsg::Cancel => return Ok(None),
+            LearnerMsg::Shutdown => return Err("interrupted by server shutdown before the dataset was complete".into()),
+            LearnerMsg::Batch(_) | LearnerMsg::Eval(_) => {}
+        }
+    }
+    let id = format!("d-{}", &uuid::Uuid::new_v4().simple().to_string()[..10]);
+    let (n, t, d, k) = (episodes.len(), horizon as usize, env.obs_dim as usize, env.act_dim as usize);
+    let cat = |f: &dyn Fn(&EpisodeData) -> &[f32]| episodes.iter().flat_map(|e| f(e).iter().copied()).collect::<Vec<f32>>();
+    let shape_err = |e: ndarray::ShapeError| e.to_string();
+    let data = Rollouts {
+        obs: Array3::from_shape_vec((n, t + 1, d), cat(&|e| &e.obs)).map_err(shape_err)?,
+        acts: Array3::from_shape_vec((n, t, k), cat(&|e| &e.actions)).map_err(shape_err)?,
+        rews: Array2::from_shape_vec((n, t), cat(&|e| &e.rewards)).map_err(shape_err)?,
+        terminated: Array2::from_shape_vec((n, t), episodes.iter().flat_map(|e| e.terminated.iter().copied()).collect()).map_err(shape_err)?,
+        lengths: Array1::from(episodes.iter().map(|e| e.length).collect::<Vec<_>>()),
+    };
+    let returns: Vec<f64> = episodes.iter().map(|e| e.episode_return).collect();
+    let folder = dir.file_name().and_then(|f| f.to_str()).unwrap_or_default();
+    let meta = DatasetMeta {
+        id: id.clone(),
+        env: job.spec.env.clone(),
+        horizon,
+        episodes: n as u32,
+        obs_dim: env.obs_dim,
+        act_dim: env.act_dim,
+        mean_return: Some(returns.iter().sum::<f64>() / n as f64),
+        returns,
+        source: format!("job {} checkpoint {folder} ({})", c.job, if c.deterministic { "deterministic" } else { "stochastic" }),
+        seed: Some(job.spec.seed),
+        state_only: false,
+    };
+    dataset::write(&service.config.data_dir.join("datasets"), &meta, &data).map_err(|e| e.to_string())?;
+    service.registry.put_dataset(&meta).map_err(|e| e.to_string())?;
+    Ok(Some(id))
+}
