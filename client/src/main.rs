@@ -71,7 +71,17 @@ enum DatasetsCmd {
     List,
     /// Show one dataset's metadata and per-episode returns.
     Show { id: String },
+    /// Register (N, T, d) expert states from a .npy or .npz file (key `obs`).
+    Import {
+        file: PathBuf,
+        /// The env the states come from; their width must match its observations.
+        #[arg(long)]
+        env: String,
+    },
 }
+
+/// Largest file `stirl datasets import` sends (under the 16 MiB message limit).
+const IMPORT_LIMIT: u64 = 15 << 20;
 
 fn main() {
     stirl_server::init_tracing();
@@ -169,6 +179,16 @@ async fn run(cli: Cli) -> anyhow::Result<i32> {
             println!("  mean return  {}", d.mean_return.map(|m| format!("{m:.2}")).unwrap_or_else(|| "-".into()));
             println!("  returns      {}", d.returns.iter().map(|r| format!("{r:.1}")).collect::<Vec<_>>().join(" "));
             println!("  source       {}", d.source);
+            Ok(0)
+        }
+        Cmd::Datasets(DatasetsCmd::Import { file, env }) => {
+            let size = std::fs::metadata(&file).with_context(|| format!("cannot read {}", file.display()))?.len();
+            anyhow::ensure!(size <= IMPORT_LIMIT, "{} is {:.1} MiB; the import limit is 15 MiB", file.display(), size as f64 / (1 << 20) as f64);
+            let data = std::fs::read(&file).with_context(|| format!("cannot read {}", file.display()))?;
+            let file_name = file.file_name().and_then(|f| f.to_str()).unwrap_or_default().to_string();
+            let mut client = connect(&cli.server).await?;
+            let d = grpc(client.import_dataset(ImportDatasetRequest { env, file_name, data }).await)?;
+            println!("{} ({} episodes x {} steps of {})", d.id, d.episodes, d.horizon, d.env);
             Ok(0)
         }
         Cmd::Download { job, name, output } => {

@@ -90,6 +90,27 @@ impl JobService for JobApi {
         Ok(Response::new(dataset_to_wire(self.service.dataset(&req.into_inner().id)?)))
     }
 
+    async fn import_dataset(&self, req: Request<ImportDatasetRequest>) -> Result<Response<Dataset>, Status> {
+        let req = req.into_inner();
+        if req.env.trim().is_empty() {
+            return Err(Status::invalid_argument("invalid dataset: env: missing"));
+        }
+        if req.data.is_empty() {
+            return Err(Status::invalid_argument(format!("invalid dataset: `{}` is empty", req.file_name)));
+        }
+        let probe = self.service.probe_env(&req.env)?;
+        let info = tokio::time::timeout(std::time::Duration::from_secs(30), probe)
+            .await
+            .map_err(|_| Status::unavailable(format!("cannot check env `{}`: no worker answered within 30 s", req.env)))?
+            .map_err(|_| Status::unavailable(format!("cannot check env `{}`: the worker went away", req.env)))?
+            .map_err(|e| Status::invalid_argument(format!("invalid dataset: {e}")))?;
+        let service = self.service.clone();
+        let meta = tokio::task::spawn_blocking(move || service.import_dataset(&req.env, &req.file_name, &req.data, &info))
+            .await
+            .map_err(|e| Status::internal(e.to_string()))??;
+        Ok(Response::new(dataset_to_wire(meta)))
+    }
+
     type DownloadArtifactStream = Stream<ArtifactChunk>;
 
     async fn download_artifact(&self, req: Request<DownloadArtifactRequest>) -> Result<Response<Self::DownloadArtifactStream>, Status> {

@@ -118,8 +118,14 @@ fn take_pending(service: &Service, session: u64, task_id: u64) -> Option<(String
 }
 
 fn on_description(service: &Arc<Service>, session: u64, d: EnvDescription) {
-    let Some((worker, Pending::Describe { job_id })) = take_pending(service, session, d.task_id) else {
-        return reject(service, session, d.task_id, format!("no describe task {} is pending on this worker", d.task_id));
+    let info = EnvInfo { obs_dim: d.obs_dim, act_dim: d.act_dim, max_episode_steps: d.max_episode_steps };
+    let (worker, job_id) = match take_pending(service, session, d.task_id) {
+        Some((_, Pending::Probe { reply })) => {
+            let _ = reply.send(Ok(info));
+            return;
+        }
+        Some((worker, Pending::Describe { job_id })) => (worker, job_id),
+        _ => return reject(service, session, d.task_id, format!("no describe task {} is pending on this worker", d.task_id)),
     };
     let Some(job) = service.active_job(&job_id) else { return };
     *lock(&job.describing) = None;
@@ -132,9 +138,7 @@ fn on_description(service: &Arc<Service>, session: u64, d: EnvDescription) {
     };
     match problem {
         Some(p) => service.finish(&job_id, JobState::Failed, &format!("worker {worker}: {p}")),
-        None if job.env_info().is_none() => {
-            service.start_learning(&job, EnvInfo { obs_dim: d.obs_dim, act_dim: d.act_dim, max_episode_steps: d.max_episode_steps })
-        }
+        None if job.env_info().is_none() => service.start_learning(&job, info),
         None => {}
     }
 }
@@ -265,6 +269,10 @@ fn on_task_failed(service: &Arc<Service>, session: u64, f: TaskFailed) {
         }
     };
     let (job_id, what) = match pending {
+        Some(Pending::Probe { reply }) => {
+            let _ = reply.send(Err(format!("worker {worker} could not make the env: {}", f.error)));
+            return;
+        }
         Some(Pending::Describe { job_id }) => (job_id, "could not make the env"),
         Some(Pending::Rollout { job_id, .. }) => (job_id, "evaluation failed"),
         None => return,

@@ -61,6 +61,8 @@ fn expire_leases(service: &Service, pool: &mut WorkerPool, jobs: &[Arc<JobRuntim
                         *lock(&job.describing) = None;
                     }
                 }
+                // Dropping the reply tells the waiting import that the worker went away.
+                Pending::Probe { .. } => {}
                 Pending::Rollout { job_id, request, .. } => {
                     if let Some(job) = find(jobs, &job_id) {
                         lock(&job.rollouts).push_front(request);

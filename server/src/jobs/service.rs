@@ -25,6 +25,10 @@ pub enum ServiceError {
     NoSuchJob(String),
     #[error("no dataset with id `{0}` (see `stirl datasets list`)")]
     NoSuchDataset(String),
+    #[error("invalid dataset: {0}")]
+    InvalidDataset(String),
+    #[error("cannot check env `{env}`: {problem}")]
+    EnvProbe { env: String, problem: String },
     #[error("job `{0}` has no artifact `{1}`")]
     NoSuchArtifact(String, String),
     #[error("job `{id}` is already {state}")]
@@ -33,6 +37,10 @@ pub enum ServiceError {
     Registry(#[from] RegistryError),
     #[error("data folder: {0}")]
     Io(#[from] std::io::Error),
+}
+
+fn tempfile_path(dir: &std::path::Path, ext: &str) -> PathBuf {
+    dir.join(format!(".import-{}.{ext}", uuid::Uuid::new_v4().simple()))
 }
 
 #[derive(Debug, Clone)]
@@ -255,6 +263,59 @@ impl Service {
 
     pub fn dataset(&self, id: &str) -> Result<crate::store::dataset::DatasetMeta, ServiceError> {
         self.registry.dataset(id)?.ok_or_else(|| ServiceError::NoSuchDataset(id.to_string()))
+    }
+
+    /// Asks a connected worker that can make `env` for its spaces.
+    pub fn probe_env(&self, env: &str) -> Result<tokio::sync::oneshot::Receiver<Result<EnvInfo, String>>, ServiceError> {
+        self.check_env(env)?;
+        let mut pool = lock(&self.pool);
+        let task_id = pool.task_id();
+        let (reply, rx) = tokio::sync::oneshot::channel();
+        let worker = pool.workers.values_mut().find(|w| w.env_ids.contains(env));
+        let Some(w) = worker else {
+            return Err(ServiceError::EnvProbe { env: env.into(), problem: "no worker is connected; start one with `stirl-worker`".into() });
+        };
+        let assign = stirl_proto::v1::Assign { task_id, kind: stirl_proto::v1::TaskKind::Describe as i32, env_id: env.to_string(), ..Default::default() };
+        if !w.send(stirl_proto::v1::server_message::Msg::Assign(assign)) {
+            return Err(ServiceError::EnvProbe { env: env.into(), problem: "the worker's session is gone".into() });
+        }
+        w.pending.insert(task_id, super::workers::Pending::Probe { reply });
+        Ok(rx)
+    }
+
+    /// Checks and registers imported `(N, T, d)` states as a state-only dataset.
+    /// Nothing is written unless every check passes.
+    pub fn import_dataset(&self, env: &str, file_name: &str, data: &[u8], info: &EnvInfo) -> Result<crate::store::dataset::DatasetMeta, ServiceError> {
+        use crate::store::dataset;
+        let ext = std::path::Path::new(file_name).extension().and_then(|e| e.to_str()).unwrap_or_default().to_string();
+        if ext != "npy" && ext != "npz" {
+            return Err(ServiceError::InvalidDataset(format!("`{file_name}`: expected a .npy or .npz file")));
+        }
+        let dir = self.config.data_dir.join("datasets");
+        std::fs::create_dir_all(&dir)?;
+        let tmp = tempfile_path(&dir, &ext);
+        std::fs::write(&tmp, data)?;
+        let states = dataset::import_states(&tmp, info.obs_dim, env);
+        let _ = std::fs::remove_file(&tmp);
+        let states = states.map_err(|e| ServiceError::InvalidDataset(e.to_string()))?;
+        let (n, t, _) = states.dim();
+        let meta = dataset::DatasetMeta {
+            id: format!("d-{}", &uuid::Uuid::new_v4().simple().to_string()[..10]),
+            env: env.to_string(),
+            horizon: t as u32,
+            episodes: n as u32,
+            obs_dim: info.obs_dim,
+            act_dim: 0,
+            returns: vec![],
+            mean_return: None,
+            source: format!("imported from {file_name}"),
+            seed: None,
+            state_only: true,
+        };
+        dataset::write_states(&dir, &meta, &states).map_err(|e| ServiceError::InvalidDataset(e.to_string()))?;
+        self.registry.put_dataset(&meta)?;
+        tracing::info!(dataset = %meta.id, env, episodes = n, horizon = t, "dataset imported");
+        Ok(meta)
     }
 
     pub fn register_artifact(&self, job_id: &str, name: &str, kind: &str) -> Result<(), ServiceError> {

@@ -137,7 +137,6 @@ pub struct EvalSettings {
 pub struct LearnerSettings {
     pub device: String,
     pub threads: u32,
-    pub checkpoint_every_steps: u64,
 }
 
 /// A spec value that cannot run. `field` is the dotted TOML path.
@@ -393,7 +392,9 @@ fn resolve_rollout(r: &RolloutSpec) -> Result<RolloutSettings, SpecError> {
 fn resolve_learner(l: &LearnerSpec) -> Result<LearnerSettings, SpecError> {
     let device = l.device.clone().unwrap_or_else(|| "cpu".to_string());
     parse_device(&device).map_err(|p| bad("learner.device", p))?;
-    Ok(LearnerSettings { device, threads: l.threads.unwrap_or(0), checkpoint_every_steps: l.checkpoint_every_steps.unwrap_or(0) })
+    // One intra-op thread by default: the workers share the machine, and libgomp's
+    // spinning threads slow down badly (10x) when cores are oversubscribed.
+    Ok(LearnerSettings { device, threads: l.threads.unwrap_or(1) })
 }
 
 /// `"cpu"`, `"cuda"` or `"cuda:N"`; CUDA must be visible to libtorch.
@@ -505,7 +506,6 @@ impl From<&ResolvedSpec> for JobSpec {
             learner: Some(LearnerSpec {
                 device: Some(s.learner.device.clone()),
                 threads: Some(s.learner.threads),
-                checkpoint_every_steps: Some(s.learner.checkpoint_every_steps),
             }),
         }
     }

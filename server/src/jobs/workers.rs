@@ -21,9 +21,11 @@ pub struct CollectTask {
     pub next_seq: u64,
 }
 
-#[derive(Debug, Clone)]
+#[derive(Debug)]
 pub enum Pending {
     Describe { job_id: String },
+    /// A describe asked for outside any job (dataset import), answered through `reply`.
+    Probe { reply: tokio::sync::oneshot::Sender<Result<super::runtime::EnvInfo, String>> },
     /// An EVAL or TRAJECTORIES task; `received` counts trajectories so far.
     Rollout { job_id: String, request: RolloutRequest, received: u32 },
 }

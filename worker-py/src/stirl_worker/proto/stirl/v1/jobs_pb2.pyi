@@ -176,14 +176,12 @@ class EvalSpec(_message.Message):
     def __init__(self, every_steps: _Optional[int] = ..., episodes: _Optional[int] = ...) -> None: ...
 
 class LearnerSpec(_message.Message):
-    __slots__ = ("device", "threads", "checkpoint_every_steps")
+    __slots__ = ("device", "threads")
     DEVICE_FIELD_NUMBER: _ClassVar[int]
     THREADS_FIELD_NUMBER: _ClassVar[int]
-    CHECKPOINT_EVERY_STEPS_FIELD_NUMBER: _ClassVar[int]
     device: str
     threads: int
-    checkpoint_every_steps: int
-    def __init__(self, device: _Optional[str] = ..., threads: _Optional[int] = ..., checkpoint_every_steps: _Optional[int] = ...) -> None: ...
+    def __init__(self, device: _Optional[str] = ..., threads: _Optional[int] = ...) -> None: ...
 
 class Progress(_message.Message):
     __slots__ = ("env_steps", "total_env_steps", "updates", "updates_per_s", "env_steps_per_s", "episodic_return", "eval_return", "workers", "policy_version")
@@ -370,3 +368,13 @@ class GetDatasetRequest(_message.Message):
     ID_FIELD_NUMBER: _ClassVar[int]
     id: str
     def __init__(self, id: _Optional[str] = ...) -> None: ...
+
+class ImportDatasetRequest(_message.Message):
+    __slots__ = ("env", "file_name", "data")
+    ENV_FIELD_NUMBER: _ClassVar[int]
+    FILE_NAME_FIELD_NUMBER: _ClassVar[int]
+    DATA_FIELD_NUMBER: _ClassVar[int]
+    env: str
+    file_name: str
+    data: bytes
+    def __init__(self, env: _Optional[str] = ..., file_name: _Optional[str] = ..., data: _Optional[bytes] = ...) -> None: ...

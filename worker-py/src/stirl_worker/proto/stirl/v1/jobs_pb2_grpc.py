@@ -79,6 +79,11 @@ class JobServiceStub:
                 request_serializer=stirl_dot_v1_dot_jobs__pb2.GetDatasetRequest.SerializeToString,
                 response_deserializer=stirl_dot_v1_dot_jobs__pb2.Dataset.FromString,
                 _registered_method=True)
+        self.ImportDataset = channel.unary_unary(
+                '/stirl.v1.JobService/ImportDataset',
+                request_serializer=stirl_dot_v1_dot_jobs__pb2.ImportDatasetRequest.SerializeToString,
+                response_deserializer=stirl_dot_v1_dot_jobs__pb2.Dataset.FromString,
+                _registered_method=True)
 
 
 class JobServiceServicer:
@@ -141,6 +146,15 @@ class JobServiceServicer:
         context.set_details('Method not implemented!')
         raise NotImplementedError('Method not implemented!')
 
+    def ImportDataset(self, request, context):
+        """Registers user-supplied (N, T, d) expert states as a state-only dataset. The
+        server checks d against the env (asking a connected worker), NaN/inf and
+        emptiness; nothing is stored when a check fails.
+        """
+        context.set_code(grpc.StatusCode.UNIMPLEMENTED)
+        context.set_details('Method not implemented!')
+        raise NotImplementedError('Method not implemented!')
+
 
 def add_JobServiceServicer_to_server(servicer, server):
     rpc_method_handlers = {
@@ -187,6 +201,11 @@ def add_JobServiceServicer_to_server(servicer, server):
             'GetDataset': grpc.unary_unary_rpc_method_handler(
                     servicer.GetDataset,
                     request_deserializer=stirl_dot_v1_dot_jobs__pb2.GetDatasetRequest.FromString,
+                    response_serializer=stirl_dot_v1_dot_jobs__pb2.Dataset.SerializeToString,
+            ),
+            'ImportDataset': grpc.unary_unary_rpc_method_handler(
+                    servicer.ImportDataset,
+                    request_deserializer=stirl_dot_v1_dot_jobs__pb2.ImportDatasetRequest.FromString,
                     response_serializer=stirl_dot_v1_dot_jobs__pb2.Dataset.SerializeToString,
             ),
     }
@@ -432,6 +451,33 @@ class JobService:
             target,
             '/stirl.v1.JobService/GetDataset',
             stirl_dot_v1_dot_jobs__pb2.GetDatasetRequest.SerializeToString,
+            stirl_dot_v1_dot_jobs__pb2.Dataset.FromString,
+            options,
+            channel_credentials,
+            insecure,
+            call_credentials,
+            compression,
+            wait_for_ready,
+            timeout,
+            metadata,
+            _registered_method=True)
+
+    @staticmethod
+    def ImportDataset(request,
+            target,
+            options=(),
+            channel_credentials=None,
+            call_credentials=None,
+            insecure=False,
+            compression=None,
+            wait_for_ready=None,
+            timeout=None,
+            metadata=None):
+        return grpc.experimental.unary_unary(
+            request,
+            target,
+            '/stirl.v1.JobService/ImportDataset',
+            stirl_dot_v1_dot_jobs__pb2.ImportDatasetRequest.SerializeToString,
             stirl_dot_v1_dot_jobs__pb2.Dataset.FromString,
             options,
             channel_credentials,
