@@ -83,6 +83,11 @@ enum DatasetsCmd {
 /// Largest file `stirl datasets import` sends (under the 16 MiB message limit).
 const IMPORT_LIMIT: u64 = 15 << 20;
 
+/// jemalloc, exported as the process's `malloc`, so libtorch uses it too
+/// (bench/README.md: glibc's heap trimming made SAC updates up to 1.5x slower).
+#[global_allocator]
+static GLOBAL: tikv_jemallocator::Jemalloc = tikv_jemallocator::Jemalloc;
+
 fn main() {
     stirl_server::init_tracing();
     let cli = Cli::parse();

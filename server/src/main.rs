@@ -10,6 +10,11 @@ struct Cli {
     server: stirl_server::server::ServerArgs,
 }
 
+/// jemalloc, exported as the process's `malloc`, so libtorch uses it too
+/// (bench/README.md: glibc's heap trimming made SAC updates up to 1.5x slower).
+#[global_allocator]
+static GLOBAL: tikv_jemallocator::Jemalloc = tikv_jemallocator::Jemalloc;
+
 #[tokio::main]
 async fn main() -> anyhow::Result<()> {
     stirl_server::init_tracing();

@@ -41,6 +41,11 @@ fn uniform(rng: &mut StdRng, n: usize, lo: f32, hi: f32) -> Vec<f32> {
     (0..n).map(|_| rng.random_range(lo..hi)).collect()
 }
 
+/// jemalloc, exported as the process's `malloc`, so libtorch uses it too
+/// (bench/README.md: glibc's heap trimming made SAC updates up to 1.5x slower).
+#[global_allocator]
+static GLOBAL: tikv_jemallocator::Jemalloc = tikv_jemallocator::Jemalloc;
+
 fn main() {
     let args = Args::parse();
     if let Some(n) = args.threads {

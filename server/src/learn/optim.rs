@@ -99,11 +99,13 @@ impl Optimizer {
                 }
                 let delta = match c.rule {
                     Rule::Adam { beta1, beta2, eps } => {
+                        // m ← lerp(m, g, 1-β1), v ← lerp(v, g², 1-β2); then the bias-corrected
+                        // step lr/(1-β1^t) · m / (√v/√(1-β2^t) + ε), rearranged to fewer kernels.
                         let _ = slot.exp_avg.lerp_(&grad, 1.0 - beta1);
-                        let _ = slot.exp_avg_sq.g_mul_scalar_(beta2);
-                        let _ = slot.exp_avg_sq.addcmul_(&(&grad * (1.0 - beta2)), &grad);
-                        let denom = slot.exp_avg_sq.sqrt() / (1.0 - beta2.powi(t)).sqrt() + eps;
-                        &slot.exp_avg / denom * (-c.lr / (1.0 - beta1.powi(t)))
+                        let _ = slot.exp_avg_sq.lerp_(&grad.square(), 1.0 - beta2);
+                        let bias2_sqrt = (1.0 - beta2.powi(t)).sqrt();
+                        let denom = slot.exp_avg_sq.sqrt() + eps * bias2_sqrt;
+                        &slot.exp_avg / denom * (-c.lr * bias2_sqrt / (1.0 - beta1.powi(t)))
                     }
                     Rule::RmsProp { alpha, eps } => {
                         let _ = slot.exp_avg_sq.g_mul_scalar_(alpha);
