@@ -1,5 +1,6 @@
 //! The IRL networks, exactly as f-IRL defines them (ALGORITHMS.md §4.1, §6).
 
+use crate::learn::init::linear;
 use tch::{nn, Tensor};
 
 /// Bound of the learned reward and of the discriminator logits.
@@ -16,9 +17,9 @@ pub struct RewardNet {
 impl RewardNet {
     pub fn new(root: &nn::Path, obs_dim: i64, hidden: i64) -> Self {
         Self {
-            fc1: nn::linear(root / "fc1", obs_dim, hidden, Default::default()),
-            fc2: nn::linear(root / "fc2", hidden, hidden, Default::default()),
-            fc3: nn::linear(root / "fc3", hidden, 1, Default::default()),
+            fc1: linear(root / "fc1", obs_dim, hidden),
+            fc2: linear(root / "fc2", hidden, hidden),
+            fc3: linear(root / "fc3", hidden, 1),
         }
     }
 
@@ -41,9 +42,9 @@ pub struct ResNet {
 impl ResNet {
     pub fn new(root: &nn::Path, obs_dim: i64, width: i64, blocks: usize, clamp: Option<f64>) -> Self {
         Self {
-            input: nn::linear(root / "input", obs_dim, width, Default::default()),
-            blocks: (0..blocks.saturating_sub(1)).map(|i| nn::linear(root / "blocks" / i, width, width, Default::default())).collect(),
-            output: nn::linear(root / "output", width, 1, Default::default()),
+            input: linear(root / "input", obs_dim, width),
+            blocks: (0..blocks.saturating_sub(1)).map(|i| linear(root / "blocks" / i, width, width)).collect(),
+            output: linear(root / "output", width, 1),
             clamp,
         }
     }

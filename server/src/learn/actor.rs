@@ -3,6 +3,7 @@
 //! Variable names follow PyTorch's `state_dict` (`fc1.weight`, …, `mu.bias`,
 //! `log_std.bias`) because the Python worker evaluates these exact tensors in numpy.
 
+use super::init::linear;
 use tch::{nn, Tensor};
 
 /// Bounds of the log standard deviation, as in SB3 and CleanRL.
@@ -22,13 +23,13 @@ impl Actor {
         let mut layers = Vec::with_capacity(hidden.len());
         let mut width = obs_dim;
         for (i, &h) in hidden.iter().enumerate() {
-            layers.push(nn::linear(root / format!("fc{}", i + 1), width, h, Default::default()));
+            layers.push(linear(root / format!("fc{}", i + 1), width, h));
             width = h;
         }
         Self {
             hidden: layers,
-            mu: nn::linear(root / "mu", width, act_dim, Default::default()),
-            log_std: nn::linear(root / "log_std", width, act_dim, Default::default()),
+            mu: linear(root / "mu", width, act_dim),
+            log_std: linear(root / "log_std", width, act_dim),
         }
     }
 

@@ -5,6 +5,7 @@
 
 pub mod actor;
 pub mod collect;
+pub mod init;
 pub mod optim;
 pub mod learner;
 pub mod polyak;

@@ -21,9 +21,7 @@ impl TwinQ {
             .windows(2)
             .enumerate()
             .map(|(k, w)| {
-                // PyTorch's nn.Linear default: U(-1/sqrt(fan_in), 1/sqrt(fan_in)) for both.
-                let bound = 1.0 / (w[0] as f64).sqrt();
-                let init = nn::Init::Uniform { lo: -bound, up: bound };
+                let init = super::init::torch_uniform(w[0]);
                 let p = root / format!("fc{}", k + 1);
                 (p.var("weight", &[MEMBERS, w[0], w[1]], init), p.var("bias", &[MEMBERS, 1, w[1]], init))
             })
