@@ -222,6 +222,13 @@ pub fn resolve(spec: &JobSpec, datasets: Option<DatasetLookup>) -> Result<Resolv
         irl,
         collect,
     };
+    if resolved.sac.rate_tolerance < resolved.rollout.batch_steps as u64 {
+        // Below one batch the rate limiter could never grant a worker its next batch.
+        return Err(bad(
+            "sac.rate_tolerance",
+            format!("{} is below rollout.batch_steps = {}; the data must be allowed one batch ahead of the learner", resolved.sac.rate_tolerance, resolved.rollout.batch_steps),
+        ));
+    }
     if kind != JobKind::Collect && resolved.sac.learning_starts >= total_env_steps {
         return Err(bad("sac.learning_starts", format!("{} leaves no learning within total_env_steps = {total_env_steps}", resolved.sac.learning_starts)));
     }
@@ -576,6 +583,7 @@ mod tests {
             ("[sac]\nhidden = [0]", "sac.hidden"),
             ("[learner]\ndevice = \"tpu\"", "learner.device"),
             ("total_env_steps = 100", "sac.learning_starts"),
+            ("[sac]\nrate_tolerance = 50\n[rollout]\nbatch_steps = 100", "sac.rate_tolerance"),
         ] {
             let err = resolve_offline(&spec(&format!("kind = \"rl\"\nenv = \"Hopper-v5\"\n{toml}"))).unwrap_err();
             assert_eq!(err.field, field, "{toml}: {err}");
