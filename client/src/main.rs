@@ -143,7 +143,7 @@ async fn run(cli: Cli) -> anyhow::Result<i32> {
             let jobs = grpc(client.list_jobs(ListJobsRequest {}).await)?.jobs;
             println!("{:<16} {:<10} {:>10} {:>10}  {:<24} REASON", "ID", "STATE", "STEPS", "BEST EVAL", "NAME");
             for j in jobs {
-                let p = j.progress.clone().unwrap_or_default();
+                let p = j.progress.unwrap_or_default();
                 let best = j.best_eval_return.map(|b| format!("{b:.1}")).unwrap_or_else(|| "-".into());
                 println!("{:<16} {:<10} {:>10} {:>10}  {:<24} {}", j.id, state_name(&j), p.env_steps, best, j.name, j.reason);
             }

@@ -14,7 +14,7 @@ fn fmt_opt(v: Option<f64>) -> String {
 }
 
 fn line(job: &Job) -> String {
-    let p = job.progress.clone().unwrap_or_default();
+    let p = job.progress.unwrap_or_default();
     format!(
         "{} | return {} | eval {} | {:.0} upd/s | {:.0} steps/s | {} workers",
         state_name(job),
@@ -38,7 +38,7 @@ pub async fn watch(client: &mut Client, id: &str) -> anyhow::Result<Job> {
     let mut last: Option<Job> = None;
     while let Some(event) = stream.message().await.map_err(|s| anyhow::anyhow!(status_line(&s)))? {
         let Some(job) = event.job else { continue };
-        let p = job.progress.clone().unwrap_or_default();
+        let p = job.progress.unwrap_or_default();
         bar.set_length(p.total_env_steps);
         bar.set_position(p.env_steps);
         bar.set_message(line(&job));
@@ -54,7 +54,7 @@ pub async fn watch(client: &mut Client, id: &str) -> anyhow::Result<Job> {
 
 /// The closing summary of a finished job.
 pub fn summary(job: &Job, wall: Option<Duration>) -> String {
-    let p = job.progress.clone().unwrap_or_default();
+    let p = job.progress.unwrap_or_default();
     let mut out = format!("job {} ({}) {}", job.id, job.name, state_name(job));
     if let Some(w) = wall {
         out += &format!(" in {:.0} s", w.as_secs_f64());
