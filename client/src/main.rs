@@ -89,8 +89,10 @@ const IMPORT_LIMIT: u64 = 15 << 20;
 static GLOBAL: tikv_jemallocator::Jemalloc = tikv_jemallocator::Jemalloc;
 
 fn main() {
-    stirl_server::init_tracing();
     let cli = Cli::parse();
+    // The server logs at info; the other commands show their own progress, and
+    // embedded mode keeps the server's log to warnings so the progress bar stays readable.
+    stirl_server::init_tracing(if matches!(cli.command, Cmd::Server(_)) { "info" } else { "warn" });
     let runtime = tokio::runtime::Runtime::new().expect("can start the tokio runtime");
     match runtime.block_on(run(cli)) {
         Ok(code) => std::process::exit(code),

@@ -64,6 +64,8 @@ pub fn summary(job: &Job, wall: Option<Duration>) -> String {
     }
     out += &format!("\n  env steps    {} / {}\n  updates      {}", p.env_steps, p.total_env_steps, p.updates);
     out += &format!("\n  eval return  {} (best {})", fmt_opt(p.eval_return), fmt_opt(job.best_eval_return));
-    out += &format!("\n  train return {}", fmt_opt(p.episodic_return));
+    if let Some(r) = p.episodic_return {
+        out += &format!("\n  train return {r:.1}");
+    }
     out
 }

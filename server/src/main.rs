@@ -17,7 +17,7 @@ static GLOBAL: tikv_jemallocator::Jemalloc = tikv_jemallocator::Jemalloc;
 
 #[tokio::main]
 async fn main() -> anyhow::Result<()> {
-    stirl_server::init_tracing();
+    stirl_server::init_tracing("info");
     let cli = Cli::parse();
     let server = stirl_server::server::start(&cli.server).await?;
     stirl_server::server::termination_signal().await;
