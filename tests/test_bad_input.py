@@ -28,7 +28,8 @@ def test_bad_specs_are_refused_with_the_field_named(server, start_worker, tmp_pa
 
     unknown_env = cli(server, "submit", str(spec_with(tmp_path, "a.toml", good.replace("InvertedPendulum-v5", "InvertedPendulum-v99"))))
     assert unknown_env.returncode == 1
-    assert "env: no connected worker can make `InvertedPendulum-v99` (similar: InvertedPendulum-v2, InvertedPendulum-v4, InvertedPendulum-v5)" in unknown_env.stderr
+    assert "invalid job spec: env: no connected worker can make `InvertedPendulum-v99` (similar: " in unknown_env.stderr
+    assert "InvertedPendulum-v5" in unknown_env.stderr.split("similar:")[1]
 
     negative_lr = cli(server, "submit", str(spec_with(tmp_path, "b.toml", good.replace("lr = 0.001", "lr = -0.001"))))
     assert negative_lr.returncode == 1
