@@ -218,7 +218,12 @@ impl Service {
         lock(&self.learner_threads).push(handle);
     }
 
+    /// The one place a job's state changes; moves the state machine forbids are refused.
     fn set_state(&self, id: &str, state: JobState, reason: &str) -> Result<(), RegistryError> {
+        let current = self.registry.job(id)?.map(|j| j.state);
+        if let Some(from) = current.filter(|from| !from.can_become(state)) {
+            return Err(RegistryError::Corrupt(id.to_string(), format!("refused state change {} -> {}", from.as_str(), state.as_str())));
+        }
         self.registry.set_state(id, state, reason)
     }
 
