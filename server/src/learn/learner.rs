@@ -70,7 +70,7 @@ struct Learner<'a> {
     updates: u64,
     version: u64,
     next_eval_at: u64,
-    evals_requested: u64,
+    rollouts_requested: u64,
     final_version: Option<u64>,
     best_eval: Option<(f64, String)>,
     last_eval: Option<f64>,
@@ -140,7 +140,7 @@ impl<'a> Learner<'a> {
             updates: 0,
             version: 0,
             next_eval_at: spec.eval.every_steps,
-            evals_requested: 0,
+            rollouts_requested: 0,
             final_version: None,
             best_eval: None,
             last_eval: None,
@@ -282,16 +282,18 @@ impl<'a> Learner<'a> {
     }
 
     fn request_eval(&mut self, policy_version: u64) {
-        self.evals_requested += 1;
-        let seed = self.job.spec.seed.wrapping_add(10_000_000 + self.evals_requested * 1_000);
-        lock(&self.job.rollouts).push_back(RolloutRequest { policy_version, episodes: self.job.spec.eval.episodes, seed, kind: RolloutKind::Eval });
-        self.service.wake.notify_one();
+        self.request_rollout(policy_version, self.job.spec.eval.episodes, RolloutKind::Eval);
     }
 
     fn request_trajectories(&mut self, policy_version: u64, episodes: u32, deterministic: bool) {
-        self.evals_requested += 1;
-        let seed = self.job.spec.seed.wrapping_add(20_000_000 + self.evals_requested * 1_000);
-        let kind = RolloutKind::Trajectories { deterministic, horizon: self.job.spec.horizon };
+        self.request_rollout(policy_version, episodes, RolloutKind::Trajectories { deterministic, horizon: self.job.spec.horizon });
+    }
+
+    /// Queues episodes for the dispatcher, each request on seeds of its own, apart from training's.
+    fn request_rollout(&mut self, policy_version: u64, episodes: u32, kind: RolloutKind) {
+        self.rollouts_requested += 1;
+        let base = if kind == RolloutKind::Eval { 10_000_000 } else { 20_000_000 };
+        let seed = self.job.spec.seed.wrapping_add(base + self.rollouts_requested * 1_000);
         lock(&self.job.rollouts).push_back(RolloutRequest { policy_version, episodes, seed, kind });
         self.service.wake.notify_one();
     }
