@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import os
+import secrets
 import signal
 import subprocess
 import sys
@@ -25,11 +26,47 @@ def _venv_bin() -> Path:
     return Path(sys.executable).parent
 
 
-class Server:
-    """A stirl-server process with its own data folder."""
+class _Bearer(grpc.UnaryUnaryClientInterceptor, grpc.UnaryStreamClientInterceptor):
+    """Adds `authorization: Bearer <token>` to every call on a channel."""
 
-    def __init__(self, data_dir: Path, lease_ms: int = 2000):
+    def __init__(self, token: str):
+        self._md = ("authorization", f"Bearer {token}")
+
+    def _with_token(self, details):
+        md = list(details.metadata or []) + [self._md]
+        return details._replace(metadata=md)
+
+    def intercept_unary_unary(self, continuation, details, request):
+        return continuation(self._with_token(details), request)
+
+    def intercept_unary_stream(self, continuation, details, request):
+        return continuation(self._with_token(details), request)
+
+
+def make_cert(folder: Path) -> tuple[Path, Path, Path]:
+    """A test CA and a server certificate it signed for localhost and 127.0.0.1:
+    (ca, cert, key). rustls refuses a self-signed CA certificate as a server's own."""
+    ca, ca_key = folder / "ca.pem", folder / "ca-key.pem"
+    cert, key, csr, ext = folder / "cert.pem", folder / "key.pem", folder / "server.csr", folder / "ext.cnf"
+    run = lambda *args: subprocess.run(["openssl", *args], check=True, capture_output=True)  # noqa: E731
+    run("req", "-x509", "-newkey", "rsa:2048", "-nodes", "-days", "1", "-subj", "/CN=stirl test CA",
+        "-keyout", str(ca_key), "-out", str(ca))
+    run("req", "-newkey", "rsa:2048", "-nodes", "-subj", "/CN=localhost", "-keyout", str(key), "-out", str(csr))
+    ext.write_text("basicConstraints=CA:FALSE\nsubjectAltName=DNS:localhost,IP:127.0.0.1\n")
+    run("x509", "-req", "-in", str(csr), "-CA", str(ca), "-CAkey", str(ca_key), "-CAcreateserial", "-days", "1",
+        "-extfile", str(ext), "-out", str(cert))
+    return ca, cert, key
+
+
+class Server:
+    """A stirl-server process with its own data folder, its own random client and
+    worker tokens, and optionally TLS (what `make_cert` returns)."""
+
+    def __init__(self, data_dir: Path, lease_ms: int = 2000, tls: tuple[Path, Path, Path] | None = None):
         self.data_dir = data_dir
+        self.client_token = secrets.token_hex(16)
+        self.worker_token = secrets.token_hex(16)
+        self.tls_ca = tls[0] if tls else None
         self.log_path = data_dir / "server.log"
         ready = data_dir / "ready.json"
         data_dir.mkdir(parents=True, exist_ok=True)
@@ -43,9 +80,11 @@ class Server:
                 "--lease-ms", str(lease_ms),
                 "--heartbeat-ms", "300",
                 "--ready-file", str(ready),
+                *(["--tls-cert", str(tls[1]), "--tls-key", str(tls[2])] if tls else []),
             ],
             stdout=self._log,
             stderr=subprocess.STDOUT,
+            env={**os.environ, "STIRL_CLIENT_TOKEN": self.client_token, "STIRL_WORKER_TOKEN": self.worker_token},
         )
         deadline = time.time() + 30
         while not ready.exists():
@@ -57,8 +96,21 @@ class Server:
         info = json.loads(ready.read_text())
         self.addr = info["grpc"]
         self.metrics_url = f"http://{info['metrics']}/metrics"
-        self.channel = grpc.insecure_channel(self.addr)
-        self.jobs = jobs_pb2_grpc.JobServiceStub(self.channel)
+        self.channel = self.open_channel()
+        self.jobs = jobs_pb2_grpc.JobServiceStub(grpc.intercept_channel(self.channel, _Bearer(self.client_token)))
+
+    def open_channel(self) -> grpc.Channel:
+        """A channel with no token (TLS if the server has it)."""
+        if self.tls_ca is None:
+            return grpc.insecure_channel(self.addr)
+        return grpc.secure_channel(self.addr, grpc.ssl_channel_credentials(self.tls_ca.read_bytes()))
+
+    def client_env(self) -> dict[str, str]:
+        """What the `stirl` CLI needs to reach this server."""
+        env = {"STIRL_SERVER": self.addr, "STIRL_CLIENT_TOKEN": self.client_token}
+        if self.tls_ca is not None:
+            env["STIRL_TLS_CA"] = str(self.tls_ca)
+        return env
 
     def log(self) -> str:
         return self.log_path.read_text(errors="replace")
@@ -88,10 +140,14 @@ class Worker:
         self.worker_id = worker_id
         self.log_path = server.data_dir / f"{worker_id}.log"
         self._log = open(self.log_path, "ab")
+        env = {**os.environ, "STIRL_WORKER_TOKEN": server.worker_token}
+        if server.tls_ca is not None:
+            env["STIRL_TLS_CA"] = str(server.tls_ca)
         self.proc = subprocess.Popen(
             [str(_venv_bin() / "stirl-worker"), "--server", server.addr, "--worker-id", worker_id],
             stdout=self._log,
             stderr=subprocess.STDOUT,
+            env=env,
         )
 
     def kill(self) -> None:
@@ -130,7 +186,7 @@ def wait_for(predicate, timeout: float, what: str, interval: float = 0.2):
 def cli(server: Server | None, *args: str, timeout: float = 120) -> subprocess.CompletedProcess:
     env = dict(os.environ)
     if server is not None:
-        env["STIRL_SERVER"] = server.addr
+        env.update(server.client_env())
     env["PATH"] = f"{_venv_bin()}:{env['PATH']}"
     return subprocess.run([str(BIN / "stirl"), *args], capture_output=True, text=True, timeout=timeout, env=env)
 

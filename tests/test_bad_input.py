@@ -54,14 +54,15 @@ def test_bad_specs_are_refused_with_the_field_named(server, start_worker, tmp_pa
 class RogueWorker:
     """Speaks the worker protocol by hand, to send batches a real worker never would."""
 
-    def __init__(self, addr: str):
+    def __init__(self, server):
         self.outbox: queue.Queue = queue.Queue()
         self.inbox: queue.Queue = queue.Queue()
-        self.channel = grpc.insecure_channel(addr)
+        self.channel = server.open_channel()
         stub = worker_pb2_grpc.WorkerServiceStub(self.channel)
+        token = [("authorization", f"Bearer {server.worker_token}")]
         self.outbox.put(worker_pb2.WorkerMessage(hello=worker_pb2.Hello(
             worker_id="rogue", incarnation=str(uuid.uuid4()), env_ids=["InvertedPendulum-v5"], protocol_version=1, max_envs=1)))
-        responses = stub.Session(iter(self.outbox.get, None))
+        responses = stub.Session(iter(self.outbox.get, None), metadata=token)
         threading.Thread(target=lambda: [self.inbox.put(m) for m in responses], daemon=True).start()
         self.closed = threading.Event()
         threading.Thread(target=self._heartbeat, daemon=True).start()
@@ -94,7 +95,7 @@ class RogueWorker:
 
 
 def test_bad_batches_are_refused_and_the_job_goes_on(server, start_worker, tmp_path):
-    rogue = RogueWorker(server.addr)
+    rogue = RogueWorker(server)
     try:
         wait_for(lambda: connected_workers(server) == 1, 30, "the rogue worker to connect")
         spec = spec_with(tmp_path, "s.toml", SPEC.read_text().replace("total_env_steps = 30000", "total_env_steps = 3000"))

@@ -5,7 +5,8 @@ use std::path::{Path, PathBuf};
 use std::process::Stdio;
 use std::time::{Duration, Instant};
 use stirl_server::jobs::runtime::lock;
-use stirl_server::server::{RunningServer, ServerArgs};
+use stirl_server::api::auth::Secret;
+use stirl_server::server::{RunningServer, SecurityArgs, ServerArgs};
 use tokio::process::{Child, Command};
 
 /// How long workers get to start (importing MuJoCo takes a few seconds).
@@ -18,7 +19,8 @@ pub struct LocalWorkers {
 
 impl LocalWorkers {
     /// Starts `n` copies of `worker_cmd --server ADDR`, logging to `log_dir/worker-<i>.log`.
-    pub fn spawn(worker_cmd: &str, n: usize, server: &str, log_dir: &Path) -> anyhow::Result<Self> {
+    /// The worker token goes through the environment, not argv, so `ps` does not show it.
+    pub fn spawn(worker_cmd: &str, n: usize, server: &str, token: &Secret, log_dir: &Path) -> anyhow::Result<Self> {
         std::fs::create_dir_all(log_dir)?;
         let mut children = Vec::new();
         let mut logs = Vec::new();
@@ -27,6 +29,7 @@ impl LocalWorkers {
             let file = std::fs::File::create(&log)?;
             let child = Command::new(worker_cmd)
                 .args(["--server", server, "--worker-id", &format!("embedded-{i}")])
+                .env("STIRL_WORKER_TOKEN", token.expose())
                 .stdin(Stdio::null())
                 .stdout(file.try_clone()?)
                 .stderr(file)
@@ -76,7 +79,8 @@ impl LocalWorkers {
     }
 }
 
-/// Server settings for embedded mode: loopback, ephemeral ports.
+/// Server settings for embedded mode: loopback, ephemeral ports, and fresh random
+/// tokens, so other local users cannot use the embedded server while it runs.
 pub fn server_args(data_dir: PathBuf) -> ServerArgs {
     ServerArgs {
         listen: "127.0.0.1:0".parse().expect("valid address"),
@@ -86,5 +90,6 @@ pub fn server_args(data_dir: PathBuf) -> ServerArgs {
         lease_ms: 5000,
         shutdown_deadline_s: 10,
         ready_file: None,
+        security: SecurityArgs { client_token: Some(Secret::generate()), worker_token: Some(Secret::generate()), ..SecurityArgs::default() },
     }
 }

@@ -4,21 +4,90 @@
 pub mod embedded;
 pub mod progress;
 
+use std::path::PathBuf;
 use stirl_proto::v1::job_service_client::JobServiceClient;
 use stirl_proto::v1::{Job, JobSpec};
-use tonic::transport::Channel;
+use stirl_server::api::auth::Secret;
+use tonic::metadata::{Ascii, MetadataValue};
+use tonic::service::interceptor::InterceptedService;
+use tonic::transport::{Certificate, Channel, ClientTlsConfig};
 
-pub type Client = JobServiceClient<Channel>;
+pub type Client = JobServiceClient<InterceptedService<Channel, Bearer>>;
 
-/// Connects to a server at `addr` (`host:port` or a full `http://` URL).
-pub async fn connect(addr: &str) -> anyhow::Result<Client> {
-    let url = if addr.contains("://") { addr.to_string() } else { format!("http://{addr}") };
-    let channel = Channel::from_shared(url.clone())
-        .map_err(|e| anyhow::anyhow!("bad server address `{addr}`: {e}"))?
+/// Where the server is and how to authenticate to it (global CLI flags).
+#[derive(Debug, Clone, clap::Args)]
+pub struct Connection {
+    /// Server address (`host:port` or a URL).
+    #[arg(long, global = true, env = "STIRL_SERVER", default_value = "127.0.0.1:50051")]
+    pub server: String,
+    /// The server's client token (prefer the environment variable: flags show up in `ps`).
+    #[arg(long, global = true, env = "STIRL_CLIENT_TOKEN", hide_env_values = true)]
+    pub token: Option<Secret>,
+    /// PEM CA certificate to verify the server's TLS certificate; switches to TLS.
+    #[arg(long, global = true, env = "STIRL_TLS_CA")]
+    pub tls_ca: Option<PathBuf>,
+    /// Name to verify in the server's certificate, when it differs from the address's host.
+    #[arg(long, global = true, env = "STIRL_TLS_SERVER_NAME")]
+    pub tls_server_name: Option<String>,
+}
+
+impl Connection {
+    pub fn plain(server: String, token: Option<Secret>) -> Self {
+        Self { server, token, tls_ca: None, tls_server_name: None }
+    }
+}
+
+/// Adds `authorization: Bearer <token>` to every call.
+#[derive(Clone)]
+pub struct Bearer(Option<MetadataValue<Ascii>>);
+
+impl tonic::service::Interceptor for Bearer {
+    fn call(&mut self, mut request: tonic::Request<()>) -> Result<tonic::Request<()>, tonic::Status> {
+        if let Some(value) = &self.0 {
+            request.metadata_mut().insert("authorization", value.clone());
+        }
+        Ok(request)
+    }
+}
+
+/// Connects to the server described by `conn`.
+pub async fn connect(conn: &Connection) -> anyhow::Result<Client> {
+    let addr = &conn.server;
+    let scheme = if conn.tls_ca.is_some() { "https" } else { "http" };
+    let url = if addr.contains("://") { addr.to_string() } else { format!("{scheme}://{addr}") };
+    let mut endpoint = Channel::from_shared(url.clone()).map_err(|e| anyhow::anyhow!("bad server address `{addr}`: {e}"))?;
+    if let Some(ca) = &conn.tls_ca {
+        let pem = std::fs::read(ca).map_err(|e| anyhow::anyhow!("--tls-ca {}: {e}", ca.display()))?;
+        let mut tls = ClientTlsConfig::new().ca_certificate(Certificate::from_pem(pem));
+        if let Some(name) = &conn.tls_server_name {
+            tls = tls.domain_name(name.clone());
+        }
+        endpoint = endpoint.tls_config(tls).map_err(|e| anyhow::anyhow!("TLS setup for {url}: {e}"))?;
+    }
+    let channel = endpoint
         .connect()
         .await
-        .map_err(|e| anyhow::anyhow!("cannot reach the stirl server at {url}: {e} (start one with `stirl server`)"))?;
-    Ok(JobServiceClient::new(channel).max_decoding_message_size(16 << 20))
+        .map_err(|e| anyhow::anyhow!("cannot reach the stirl server at {url}: {} (start one with `stirl server`)", error_chain(&e)))?;
+    let bearer = match &conn.token {
+        Some(t) => Some(format!("Bearer {}", t.expose()).parse().map_err(|_| anyhow::anyhow!("the client token is not valid header text"))?),
+        None => None,
+    };
+    Ok(JobServiceClient::with_interceptor(channel, Bearer(bearer)).max_decoding_message_size(16 << 20))
+}
+
+/// An error with its causes, as one line (TLS failures hide the reason in the source chain).
+fn error_chain(e: &dyn std::error::Error) -> String {
+    let mut text = e.to_string();
+    let mut source = e.source();
+    while let Some(s) = source {
+        let cause = s.to_string();
+        if !text.contains(&cause) {
+            text.push_str(": ");
+            text.push_str(&cause);
+        }
+        source = s.source();
+    }
+    text
 }
 
 /// Reads and parses a TOML job spec; unknown keys are refused by name.

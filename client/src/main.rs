@@ -6,15 +6,14 @@ use anyhow::Context;
 use clap::{Parser, Subcommand};
 use std::path::PathBuf;
 use std::time::Instant;
-use stirl::{connect, progress, read_spec, state_name, status_line};
+use stirl::{connect, progress, read_spec, state_name, status_line, Connection};
 use stirl_proto::v1::*;
 
 #[derive(Parser)]
 #[command(name = "stirl", version, about = "stirl: inverse RL training service")]
 struct Cli {
-    /// Server address.
-    #[arg(long, global = true, env = "STIRL_SERVER", default_value = "127.0.0.1:50051")]
-    server: String,
+    #[command(flatten)]
+    conn: Connection,
     #[command(subcommand)]
     command: Cmd,
 }
@@ -123,7 +122,7 @@ async fn run(cli: Cli) -> anyhow::Result<i32> {
         Cmd::Run { spec, workers, data_dir, worker_cmd } => run_embedded(&spec, workers, data_dir, &worker_cmd).await,
         Cmd::Submit { spec, watch } => {
             let spec = read_spec(&spec)?;
-            let mut client = connect(&cli.server).await?;
+            let mut client = connect(&cli.conn).await?;
             let job = grpc(client.submit_job(SubmitJobRequest { spec: Some(spec) }).await)?.job.context("server returned no job")?;
             println!("{}", job.id);
             if !watch {
@@ -135,13 +134,13 @@ async fn run(cli: Cli) -> anyhow::Result<i32> {
             Ok(exit_code(&job))
         }
         Cmd::Watch { job } => {
-            let mut client = connect(&cli.server).await?;
+            let mut client = connect(&cli.conn).await?;
             let job = progress::watch(&mut client, &job).await?;
             println!("{}", progress::summary(&job, None));
             Ok(exit_code(&job))
         }
         Cmd::List => {
-            let mut client = connect(&cli.server).await?;
+            let mut client = connect(&cli.conn).await?;
             let jobs = grpc(client.list_jobs(ListJobsRequest {}).await)?.jobs;
             println!("{:<16} {:<10} {:>10} {:>10}  {:<24} REASON", "ID", "STATE", "STEPS", "BEST EVAL", "NAME");
             for j in jobs {
@@ -152,26 +151,26 @@ async fn run(cli: Cli) -> anyhow::Result<i32> {
             Ok(0)
         }
         Cmd::Status { job } => {
-            let mut client = connect(&cli.server).await?;
+            let mut client = connect(&cli.conn).await?;
             let job = grpc(client.get_job(GetJobRequest { id: job }).await)?;
             println!("{}", progress::summary(&job, None));
             Ok(0)
         }
         Cmd::Cancel { job } => {
-            let mut client = connect(&cli.server).await?;
+            let mut client = connect(&cli.conn).await?;
             let job = grpc(client.cancel_job(CancelJobRequest { id: job }).await)?;
             println!("{} {}", job.id, state_name(&job));
             Ok(0)
         }
         Cmd::Artifacts { job } => {
-            let mut client = connect(&cli.server).await?;
+            let mut client = connect(&cli.conn).await?;
             for a in grpc(client.list_artifacts(ListArtifactsRequest { job_id: job }).await)?.artifacts {
                 println!("{:<12} {:>10}  {}", a.kind, a.size_bytes, a.name);
             }
             Ok(0)
         }
         Cmd::Datasets(DatasetsCmd::List) => {
-            let mut client = connect(&cli.server).await?;
+            let mut client = connect(&cli.conn).await?;
             println!("{:<14} {:<24} {:>8} {:>8} {:>12}  SOURCE", "ID", "ENV", "EPISODES", "HORIZON", "MEAN RETURN");
             for d in grpc(client.list_datasets(ListDatasetsRequest {}).await)?.datasets {
                 let mean = d.mean_return.map(|m| format!("{m:.1}")).unwrap_or_else(|| "-".into());
@@ -180,7 +179,7 @@ async fn run(cli: Cli) -> anyhow::Result<i32> {
             Ok(0)
         }
         Cmd::Datasets(DatasetsCmd::Show { id }) => {
-            let mut client = connect(&cli.server).await?;
+            let mut client = connect(&cli.conn).await?;
             let d = grpc(client.get_dataset(GetDatasetRequest { id }).await)?;
             println!("dataset {}\n  env          {}\n  episodes     {} x {} steps (obs {}, act {})", d.id, d.env, d.episodes, d.horizon, d.obs_dim, d.act_dim);
             println!("  mean return  {}", d.mean_return.map(|m| format!("{m:.2}")).unwrap_or_else(|| "-".into()));
@@ -193,13 +192,13 @@ async fn run(cli: Cli) -> anyhow::Result<i32> {
             anyhow::ensure!(size <= IMPORT_LIMIT, "{} is {:.1} MiB; the import limit is 15 MiB", file.display(), size as f64 / (1 << 20) as f64);
             let data = std::fs::read(&file).with_context(|| format!("cannot read {}", file.display()))?;
             let file_name = file.file_name().and_then(|f| f.to_str()).unwrap_or_default().to_string();
-            let mut client = connect(&cli.server).await?;
+            let mut client = connect(&cli.conn).await?;
             let d = grpc(client.import_dataset(ImportDatasetRequest { env, file_name, data }).await)?;
             println!("{} ({} episodes x {} steps of {})", d.id, d.episodes, d.horizon, d.env);
             Ok(0)
         }
         Cmd::Download { job, name, output } => {
-            let mut client = connect(&cli.server).await?;
+            let mut client = connect(&cli.conn).await?;
             let out = output.unwrap_or_else(|| PathBuf::from(name.rsplit('/').next().unwrap_or(&name)));
             let mut stream = grpc(client.download_artifact(DownloadArtifactRequest { job_id: job, name }).await)?;
             let mut bytes = Vec::new();
@@ -217,13 +216,16 @@ async fn run_embedded(spec_path: &std::path::Path, workers: usize, data_dir: Pat
     anyhow::ensure!(workers >= 1, "--workers must be at least 1");
     let spec = read_spec(spec_path)?;
     let started = Instant::now();
-    let server = stirl_server::server::start(&stirl::embedded::server_args(data_dir.clone())).await?;
+    let args = stirl::embedded::server_args(data_dir.clone());
+    let security = args.security.clone();
+    let server = stirl_server::server::start(&args).await?;
     let addr = server.grpc_addr.to_string();
     eprintln!("embedded server on {addr} (metrics http://{}/metrics); starting {workers} workers", server.metrics_addr.map(|a| a.to_string()).unwrap_or_default());
-    let mut local = stirl::embedded::LocalWorkers::spawn(worker_cmd, workers, &addr, &data_dir.join("logs"))?;
+    let worker_token = security.worker_token.context("embedded mode has a worker token")?;
+    let mut local = stirl::embedded::LocalWorkers::spawn(worker_cmd, workers, &addr, &worker_token, &data_dir.join("logs"))?;
     let result = async {
         local.wait_connected(&server).await?;
-        let mut client = connect(&addr).await?;
+        let mut client = connect(&Connection::plain(addr.clone(), security.client_token.clone())).await?;
         let job = grpc(client.submit_job(SubmitJobRequest { spec: Some(spec) }).await)?.job.context("server returned no job")?;
         eprintln!("job {} submitted; run folder {}", job.id, data_dir.join("runs").join(&job.id).display());
         let id = job.id.clone();

@@ -1,6 +1,7 @@
 //! Assembles and runs the server: gRPC (jobs, workers, health, reflection),
 //! the dispatcher and the Prometheus endpoint, with graceful shutdown.
 
+use crate::api::auth::{Guard, Role, Secret, Tokens};
 use crate::api::job_api::JobApi;
 use crate::api::worker_api::WorkerApi;
 use crate::jobs::dispatcher;
@@ -12,6 +13,8 @@ use std::time::Duration;
 use stirl_proto::v1::job_service_server::JobServiceServer;
 use stirl_proto::v1::worker_service_server::WorkerServiceServer;
 use tokio::net::TcpListener;
+use tonic::service::interceptor::InterceptedService;
+use tonic::transport::{Identity, ServerTlsConfig};
 use tokio::sync::watch;
 use tokio_stream::wrappers::TcpListenerStream;
 
@@ -45,6 +48,67 @@ pub struct ServerArgs {
     /// Write `{"grpc": ADDR, "metrics": ADDR}` here once listening (for scripts and tests).
     #[arg(long, env = "STIRL_READY_FILE")]
     pub ready_file: Option<PathBuf>,
+    #[command(flatten)]
+    pub security: SecurityArgs,
+}
+
+/// Tokens and TLS. Prefer the environment or files to flags: flags show up in `ps`.
+#[derive(Debug, Clone, Default, clap::Args)]
+pub struct SecurityArgs {
+    /// Token the `stirl` CLI and other job clients must send (Bearer).
+    #[arg(long, env = "STIRL_CLIENT_TOKEN", hide_env_values = true, conflicts_with = "client_token_file")]
+    pub client_token: Option<Secret>,
+    /// File holding the client token (e.g. a mounted Kubernetes secret).
+    #[arg(long, env = "STIRL_CLIENT_TOKEN_FILE")]
+    pub client_token_file: Option<PathBuf>,
+    /// Token workers must send (Bearer); it cannot submit or cancel jobs.
+    #[arg(long, env = "STIRL_WORKER_TOKEN", hide_env_values = true, conflicts_with = "worker_token_file")]
+    pub worker_token: Option<Secret>,
+    /// File holding the worker token.
+    #[arg(long, env = "STIRL_WORKER_TOKEN_FILE")]
+    pub worker_token_file: Option<PathBuf>,
+    /// Serve without tokens on a non-loopback address (anyone who can reach the port may
+    /// submit jobs and feed transitions).
+    #[arg(long, env = "STIRL_ALLOW_UNAUTHENTICATED")]
+    pub allow_unauthenticated: bool,
+    /// PEM certificate chain: serve gRPC over TLS (with --tls-key).
+    #[arg(long, env = "STIRL_TLS_CERT", requires = "tls_key")]
+    pub tls_cert: Option<PathBuf>,
+    /// PEM private key of --tls-cert.
+    #[arg(long, env = "STIRL_TLS_KEY", requires = "tls_cert")]
+    pub tls_key: Option<PathBuf>,
+}
+
+impl SecurityArgs {
+    /// The tokens in force: both, or neither (then only on loopback unless allowed).
+    pub fn tokens(&self, listen: &SocketAddr) -> Result<Tokens, StartError> {
+        let client = token("client", &self.client_token, &self.client_token_file)?;
+        let worker = token("worker", &self.worker_token, &self.worker_token_file)?;
+        match (client, worker) {
+            (Some(c), Some(w)) if c == w => Err(StartError::Auth("the client and worker tokens must differ, or a worker could submit jobs".into())),
+            (Some(c), Some(w)) => Ok(Tokens { client: Some(c), worker: Some(w) }),
+            (None, None) if listen.ip().is_loopback() || self.allow_unauthenticated => Ok(Tokens::default()),
+            (None, None) => Err(StartError::Auth(format!(
+                "--listen {listen} is reachable from other machines: set STIRL_CLIENT_TOKEN and STIRL_WORKER_TOKEN (or pass --allow-unauthenticated)"
+            ))),
+            _ => Err(StartError::Auth("set both STIRL_CLIENT_TOKEN and STIRL_WORKER_TOKEN (or their --*-token-file flags), or neither".into())),
+        }
+    }
+
+    fn tls(&self) -> Result<Option<ServerTlsConfig>, StartError> {
+        let (Some(cert), Some(key)) = (&self.tls_cert, &self.tls_key) else { return Ok(None) };
+        let read = |p: &PathBuf| std::fs::read(p).map_err(|e| StartError::Tls(format!("cannot read {}: {e}", p.display())));
+        Ok(Some(ServerTlsConfig::new().identity(Identity::from_pem(read(cert)?, read(key)?))))
+    }
+}
+
+/// A token from its flag/variable or its file (trailing newline ignored).
+fn token(role: &str, direct: &Option<Secret>, file: &Option<PathBuf>) -> Result<Option<Secret>, StartError> {
+    if let Some(path) = file {
+        let text = std::fs::read_to_string(path).map_err(|e| StartError::Auth(format!("--{role}-token-file {}: {e}", path.display())))?;
+        return Secret::new(text.trim_end()).map(Some).map_err(|e| StartError::Auth(format!("--{role}-token-file {}: the token {e}", path.display())));
+    }
+    Ok(direct.clone())
 }
 
 pub struct RunningServer {
@@ -68,6 +132,10 @@ pub enum StartError {
     Reflection(#[from] tonic_reflection::server::Error),
     #[error("ready file: {0}")]
     ReadyFile(std::io::Error),
+    #[error("authentication: {0}")]
+    Auth(String),
+    #[error("TLS: {0}")]
+    Tls(String),
 }
 
 async fn bind(addr: SocketAddr) -> Result<TcpListener, StartError> {
@@ -76,6 +144,8 @@ async fn bind(addr: SocketAddr) -> Result<TcpListener, StartError> {
 
 /// Binds every listener and starts serving in the background.
 pub async fn start(args: &ServerArgs) -> Result<RunningServer, StartError> {
+    let tokens = Arc::new(args.security.tokens(&args.listen)?);
+    let tls = args.security.tls()?;
     let service = Service::open(ServiceConfig {
         data_dir: args.data_dir.clone(),
         heartbeat: Duration::from_millis(args.heartbeat_ms),
@@ -109,16 +179,21 @@ pub async fn start(args: &ServerArgs) -> Result<RunningServer, StartError> {
         .register_encoded_file_descriptor_set(stirl_proto::v1::FILE_DESCRIPTOR_SET)
         .register_encoded_file_descriptor_set(tonic_health::pb::FILE_DESCRIPTOR_SET)
         .build_v1()?;
+    let guard = |role, name| Guard::new(tokens.clone(), role, name);
     let jobs = JobServiceServer::new(JobApi { service: service.clone() }).max_decoding_message_size(MAX_MESSAGE_BYTES).max_encoding_message_size(MAX_MESSAGE_BYTES);
     let workers =
         WorkerServiceServer::new(WorkerApi { service: service.clone() }).max_decoding_message_size(MAX_MESSAGE_BYTES).max_encoding_message_size(MAX_MESSAGE_BYTES);
+    let mut builder = tonic::transport::Server::builder();
+    if let Some(tls) = tls {
+        builder = builder.tls_config(tls).map_err(|e| StartError::Tls(e.to_string()))?;
+    }
     let mut rx = stop_rx.clone();
     let serve = tokio::spawn(
-        tonic::transport::Server::builder()
+        builder
             .add_service(health_service)
-            .add_service(reflection)
-            .add_service(jobs)
-            .add_service(workers)
+            .add_service(InterceptedService::new(reflection, guard(Role::Any, "grpc.reflection")))
+            .add_service(InterceptedService::new(jobs, guard(Role::Client, "stirl.v1.JobService")))
+            .add_service(InterceptedService::new(workers, guard(Role::Worker, "stirl.v1.WorkerService")))
             .serve_with_incoming_shutdown(TcpListenerStream::new(listener), async move {
                 let _ = rx.changed().await;
             }),
@@ -128,7 +203,10 @@ pub async fn start(args: &ServerArgs) -> Result<RunningServer, StartError> {
         let json = serde_json::json!({ "grpc": grpc_addr.to_string(), "metrics": metrics_addr.map(|a| a.to_string()) });
         crate::store::atomic::write_atomic(path, json.to_string().as_bytes()).map_err(StartError::ReadyFile)?;
     }
-    tracing::info!(grpc = %grpc_addr, metrics = ?metrics_addr, data_dir = %args.data_dir.display(), "stirl server listening");
+    if !tokens.enabled() {
+        tracing::warn!("authentication is off: anyone who can reach {grpc_addr} may submit jobs (set STIRL_CLIENT_TOKEN and STIRL_WORKER_TOKEN)");
+    }
+    tracing::info!(grpc = %grpc_addr, metrics = ?metrics_addr, data_dir = %args.data_dir.display(), tls = args.security.tls_cert.is_some(), auth = tokens.enabled(), "stirl server listening");
     Ok(RunningServer { grpc_addr, metrics_addr, service, stop, serve, deadline: Duration::from_secs(args.shutdown_deadline_s) })
 }
 

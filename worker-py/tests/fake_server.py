@@ -13,13 +13,30 @@ from stirl_worker.proto.stirl.v1 import worker_pb2, worker_pb2_grpc
 
 
 class FakeServer(worker_pb2_grpc.WorkerServiceServicer):
-    def __init__(self) -> None:
+    """With `token`, a call without `authorization: Bearer <token>` is answered `reject_code`;
+    with `tls` (PEM key, PEM cert chain) the port speaks TLS."""
+
+    def __init__(
+        self,
+        *,
+        token: str | None = None,
+        reject_code: grpc.StatusCode = grpc.StatusCode.UNAUTHENTICATED,
+        tls: tuple[bytes, bytes] | None = None,
+    ) -> None:
         self.inbox: queue.Queue = queue.Queue()  # WorkerMessage, or "closed" at stream end
+        self.metadata: list[tuple[tuple[str, str], ...]] = []  # each call's, in order
+        self._token = token
+        self._reject_code = reject_code
         self._outbox: queue.Queue | None = None
         self._connected = threading.Event()
         self.server = grpc.server(futures.ThreadPoolExecutor(max_workers=4))
         worker_pb2_grpc.add_WorkerServiceServicer_to_server(self, self.server)
-        self.port = self.server.add_insecure_port("127.0.0.1:0")
+        if tls is None:
+            self.port = self.server.add_insecure_port("127.0.0.1:0")
+        else:
+            self.port = self.server.add_secure_port(
+                "127.0.0.1:0", grpc.ssl_server_credentials([tls])
+            )
         self.server.start()
 
     @property
@@ -27,6 +44,10 @@ class FakeServer(worker_pb2_grpc.WorkerServiceServicer):
         return f"127.0.0.1:{self.port}"
 
     def Session(self, request_iterator, context):  # noqa: N802 (gRPC method name)
+        metadata = tuple((m.key, m.value) for m in context.invocation_metadata())
+        self.metadata.append(metadata)
+        if self._token is not None and ("authorization", f"Bearer {self._token}") not in metadata:
+            context.abort(self._reject_code, "bad or missing worker token")
         outbox: queue.Queue = queue.Queue()
         self._outbox = outbox
         self._connected.set()

@@ -7,7 +7,7 @@ import logging
 import queue
 import threading
 from collections.abc import Iterator
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import grpc
 
@@ -25,12 +25,39 @@ CHANNEL_OPTIONS = [
     ("grpc.max_receive_message_length", CHANNEL_MAX_MESSAGE_BYTES),
 ]
 DEFAULT_HEARTBEAT_MS = 1000
+# A bad, missing or revoked token won't fix itself: these end the worker, not the session.
+AUTH_CODES = (grpc.StatusCode.UNAUTHENTICATED, grpc.StatusCode.PERMISSION_DENIED)
 
 
 class Outcome(enum.Enum):
     STOPPED = "stopped"  # the server sent Stop
     DISCONNECTED = "disconnected"  # unreachable, stream broke, or no Welcome
     SHUTDOWN = "shutdown"  # this process was asked to exit
+    UNAUTHORIZED = "unauthorized"  # the server refused the token (see AUTH_CODES)
+
+
+@dataclass(frozen=True)
+class Endpoint:
+    """Where and how to connect: the one place that builds the channel and the call metadata."""
+
+    target: str
+    token: str | None = field(default=None, repr=False)  # a secret: kept out of repr and logs
+    tls_ca: bytes | None = field(default=None, repr=False)  # PEM root certificates; None: plaintext
+    tls_server_name: str | None = None  # the name to verify in the server's certificate
+
+    def channel(self) -> grpc.Channel:
+        if self.tls_ca is None:
+            return grpc.insecure_channel(self.target, options=CHANNEL_OPTIONS)
+        options = list(CHANNEL_OPTIONS)
+        if self.tls_server_name:
+            # For certificates that name another host than the one in the address.
+            options.append(("grpc.ssl_target_name_override", self.tls_server_name))
+        credentials = grpc.ssl_channel_credentials(root_certificates=self.tls_ca)
+        return grpc.secure_channel(self.target, credentials, options=options)
+
+    def metadata(self) -> tuple[tuple[str, str], ...] | None:
+        """For every call; the service has one RPC, so passing it per call covers them all."""
+        return (("authorization", f"Bearer {self.token}"),) if self.token else None
 
 
 @dataclass(frozen=True)
@@ -55,7 +82,7 @@ class Identity:
 class Session:
     def __init__(
         self,
-        target: str,
+        endpoint: Endpoint,
         identity: Identity,
         pool: EnvPool,
         policies: PolicyStore,
@@ -64,7 +91,8 @@ class Session:
         welcome_timeout_s: float = 10.0,
         eval_policy_wait_s: float = 5.0,
     ) -> None:
-        self._target = target
+        self._endpoint = endpoint
+        self._target = endpoint.target  # for log lines
         self._identity = identity
         self._pool = pool
         self._policies = policies
@@ -95,13 +123,15 @@ class Session:
             yield msg
 
     def run(self) -> Outcome:
-        channel = grpc.insecure_channel(self._target, options=CHANNEL_OPTIONS)
+        channel = self._endpoint.channel()
         beat_stop = threading.Event()
         executor: Executor | None = None
         timed_out = threading.Event()
         try:
             self.send(self._identity.hello())
-            call = worker_pb2_grpc.WorkerServiceStub(channel).Session(self._requests())
+            call = worker_pb2_grpc.WorkerServiceStub(channel).Session(
+                self._requests(), metadata=self._endpoint.metadata()
+            )
             with self._lock:
                 self._call = call
             if self._shutdown.is_set():
@@ -164,6 +194,12 @@ class Session:
         except grpc.RpcError as e:
             if self._shutdown.is_set():
                 return Outcome.SHUTDOWN
+            if e.code() in AUTH_CODES:
+                log.error(
+                    "server rejected the worker token (%s): check STIRL_WORKER_TOKEN",
+                    e.code().name,
+                )
+                return Outcome.UNAUTHORIZED
             if timed_out.is_set():
                 log.warning("no Welcome from %s within %g s", self._target, self._welcome_timeout)
             elif self.welcomed:

@@ -6,11 +6,11 @@ import logging
 import threading
 import time
 import uuid
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 from stirl_worker.envs import EnvPool, registry_env_ids
 from stirl_worker.policy import PolicyStore
-from stirl_worker.session import Identity, Outcome, Session
+from stirl_worker.session import Endpoint, Identity, Outcome, Session
 
 log = logging.getLogger(__name__)
 
@@ -21,6 +21,9 @@ class WorkerConfig:
     worker_id: str
     max_envs: int = 8
     exit_after_disconnect_s: float | None = None  # None: keep retrying forever
+    token: str | None = field(default=None, repr=False)  # a secret: kept out of repr and logs
+    tls_ca: bytes | None = field(default=None, repr=False)  # PEM root certificates; None: plaintext
+    tls_server_name: str | None = None  # the name to verify in the server's certificate
     backoff_initial_s: float = 0.5
     backoff_max_s: float = 10.0
     welcome_timeout_s: float = 10.0
@@ -46,24 +49,30 @@ class Worker:
             session.cancel()
 
     def run(self) -> int:
-        """Runs sessions until Stop (0), shutdown (0) or the server is gone too long (1)."""
+        """Runs sessions until Stop (0), shutdown (0), the server is gone too long (1) or it
+        refuses the token (2)."""
         cfg = self.config
+        endpoint = Endpoint(cfg.server, cfg.token, cfg.tls_ca, cfg.tls_server_name)
         identity = Identity(
             cfg.worker_id, self.incarnation, tuple(registry_env_ids()), cfg.max_envs
         )
         log.info(
-            "worker %s (incarnation %s) starting, server %s, max %d envs",
+            "worker %s (incarnation %s) starting, server %s (%s, %s), max %d envs",
             cfg.worker_id,
             self.incarnation,
             cfg.server,
+            "TLS" if cfg.tls_ca else "plaintext",
+            "with token" if cfg.token else "no token",
             cfg.max_envs,
         )
+        if cfg.token and not cfg.tls_ca:
+            log.warning("sending the worker token without TLS: the network path can read it")
         backoff = cfg.backoff_initial_s
         gone_since = time.monotonic()
         try:
             while not self.shutdown.is_set():
                 session = Session(
-                    cfg.server,
+                    endpoint,
                     identity,
                     self._pool,
                     self.policies,
@@ -84,6 +93,8 @@ class Worker:
                 if outcome is Outcome.STOPPED:
                     log.info("stopped by the server, exiting")
                     return 0
+                if outcome is Outcome.UNAUTHORIZED:
+                    return 2  # the session logged why; retrying would only hide it
                 if outcome is Outcome.SHUTDOWN or self.shutdown.is_set():
                     break
                 if session.welcomed:
