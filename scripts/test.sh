@@ -6,6 +6,7 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 scripts/setup.sh
 export PATH="$PWD/.venv/bin:$PATH"
+deploy/validate.sh  # compose, k8s and Dockerfile checks; also installs PyYAML for tests/test_deploy.py
 
 marker="not slow"
 if [ "${1:-}" = "--slow" ]; then marker="slow"; shift; fi
