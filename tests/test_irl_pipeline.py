@@ -1,8 +1,10 @@
 """The IRL pipeline through the real server and a real worker on stirl/PointMaze-v0:
 a SAC expert, a collect job writing a 1-trajectory dataset, then each IRL algorithm
 for a smoke budget (2 iterations), which must finish with finite metrics and a
-reward checkpoint. Also the IRL bad-input cases. Learning quality at a real budget
-is not asserted here (see the README's "Status")."""
+reward checkpoint; then a transfer job on PointMazeIV with the ST-IRL reward, the
+random-policy reference, and the refusals of rewards that do not fit. Also the IRL
+bad-input cases. Learning quality at a real budget is not asserted here (see the
+README's "Status" and tests/test_slow_transfer.py)."""
 
 from __future__ import annotations
 
@@ -50,10 +52,12 @@ def test_collect_then_every_irl_algorithm_runs(server, start_worker, tmp_path):
         "maxent-irl": base.replace('algorithm = "st-irl"', 'algorithm = "maxent-irl"').replace('constraint = "weight-clip"\n', ""),
         "f-irl": base.replace('algorithm = "st-irl"', 'algorithm = "f-irl"').replace('constraint = "weight-clip"', 'divergence = "js"').replace('optimizer = "rmsprop"', 'optimizer = "adam"'),
     }
+    irl_jobs = {}
     for name, text in variants.items():
         spec = tmp_path / f"{name}.toml"
         spec.write_text(text)
         job = wait_final(server, submit(server, spec), 300)
+        irl_jobs[name] = job.id
         assert job.state == jobs_pb2.JOB_STATE_SUCCEEDED, f"{name}: {job.reason}"
         run_dir = server.data_dir / "runs" / job.id
         rows = [json.loads(line) for line in (run_dir / "metrics.jsonl").read_text().splitlines()]
@@ -71,6 +75,8 @@ def test_collect_then_every_irl_algorithm_runs(server, start_worker, tmp_path):
         reward = load_file(str(run_dir / "checkpoints" / best / "reward.safetensors"))
         assert reward["fc1.weight"].shape == (64, 4) and reward["fc3.weight"].shape == (1, 64)
 
+    check_transfer(server, tmp_path, irl_jobs["st-irl"], expert.id)
+
     # Bad input: named field, nothing stored.
     before = len(server.jobs.ListJobs(jobs_pb2.ListJobsRequest()).jobs)
     for edit, message in [
@@ -85,3 +91,36 @@ def test_collect_then_every_irl_algorithm_runs(server, start_worker, tmp_path):
         assert out.returncode == 1 and message in out.stderr, out.stderr
     assert len(server.jobs.ListJobs(jobs_pb2.ListJobsRequest()).jobs) == before
     assert server.alive()
+
+
+def check_transfer(server, tmp_path, reward_job: str, expert_job: str) -> None:
+    """The transfer example with a smoke budget, the random reference, and refusals."""
+    spec = tmp_path / "transfer.toml"
+    text = (EXAMPLES / "transfer" / "point_maze_iv.toml").read_text().replace("REWARD_CHECKPOINT", reward_job)
+    spec.write_text(text.replace("total_env_steps = 30000", "total_env_steps = 2000").replace("every_steps = 5000", "every_steps = 1000"))
+    job = wait_final(server, submit(server, spec), 300)
+    assert job.state == jobs_pb2.JOB_STATE_SUCCEEDED, job.reason
+    run_dir = server.data_dir / "runs" / job.id
+    tags = {json.loads(line)["tag"] for line in (run_dir / "metrics.jsonl").read_text().splitlines()}
+    assert {"eval/return", "eval/success_rate"} <= tags
+    assert f'checkpoint = "{reward_job}"' in (run_dir / "spec.toml").read_text()
+
+    random = wait_final(server, submit(server, EXAMPLES / "collect" / "point_maze_random.toml"), 120)
+    assert random.state == jobs_pb2.JOB_STATE_SUCCEEDED, random.reason
+    dataset = server.jobs.GetDataset(jobs_pb2.GetDatasetRequest(id=random.reason.removeprefix("wrote dataset ")))
+    assert dataset.env == "stirl/PointMazeIV-v0" and dataset.episodes == 10 and dataset.source == "uniformly random actions"
+    assert dataset.HasField("success_rate") and 0.0 <= dataset.success_rate < 0.2, dataset
+
+    before = len(server.jobs.ListJobs(jobs_pb2.ListJobsRequest()).jobs)
+    for env, reference, message in [
+        ("Hopper-v5", reward_job, f"reward.checkpoint: `{reward_job}` scores 4-wide observations (learned on `stirl/PointMaze-v0`), but `Hopper-v5` observes 11"),
+        ("InvertedPendulum-v5", reward_job, f"`{reward_job}` was learned on `stirl/PointMaze-v0` (PointMaze family); it does not apply to `InvertedPendulum-v5` (InvertedPendulum family)"),
+        ("stirl/PointMazeIV-v0", expert_job, "only irl jobs write learned rewards"),
+        ("stirl/PointMazeIV-v0", "j-missing", "reward.checkpoint: no job `j-missing`"),
+        ("stirl/PointMazeIV-v0", f"{reward_job}/step-0000000001", "has no checkpoint `step-0000000001` with reward.safetensors"),
+    ]:
+        bad = tmp_path / "bad-transfer.toml"
+        bad.write_text(text.replace('env = "stirl/PointMazeIV-v0"', f'env = "{env}"').replace(f'checkpoint = "{reward_job}"', f'checkpoint = "{reference}"'))
+        out = cli(server, "submit", str(bad))
+        assert out.returncode == 1 and message in out.stderr, (message, out.stderr)
+    assert len(server.jobs.ListJobs(jobs_pb2.ListJobsRequest()).jobs) == before, "a refused transfer left a job behind"

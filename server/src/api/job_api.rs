@@ -23,11 +23,30 @@ fn is_final(job: &Job) -> bool {
     matches!(stirl_proto::v1::JobState::try_from(job.state), Ok(stirl_proto::v1::JobState::Succeeded | stirl_proto::v1::JobState::Failed | stirl_proto::v1::JobState::Cancelled))
 }
 
+impl JobApi {
+    /// The env's shapes, from a connected worker (at most 30 s). An env the worker
+    /// cannot make is INVALID_ARGUMENT, prefixed with `what`.
+    async fn describe(&self, env: &str, what: &str) -> Result<crate::jobs::runtime::EnvInfo, Status> {
+        let probe = self.service.probe_env(env)?;
+        tokio::time::timeout(std::time::Duration::from_secs(30), probe)
+            .await
+            .map_err(|_| Status::unavailable(format!("cannot check env `{env}`: no worker answered within 30 s")))?
+            .map_err(|_| Status::unavailable(format!("cannot check env `{env}`: the worker went away")))?
+            .map_err(|e| Status::invalid_argument(format!("{what}: {e}")))
+    }
+}
+
 #[tonic::async_trait]
 impl JobService for JobApi {
     async fn submit_job(&self, req: Request<SubmitJobRequest>) -> Result<Response<SubmitJobResponse>, Status> {
         let spec = req.into_inner().spec.ok_or_else(|| Status::invalid_argument("invalid job spec: spec: missing"))?;
-        let job = self.service.submit(&spec)?;
+        // A transfer job's reward must fit the target env's observations, which
+        // only a worker can tell: ask one before accepting the job.
+        let target = match spec.reward.as_ref().and_then(|r| r.checkpoint.as_ref()) {
+            Some(_) if spec.kind == "rl" && !spec.env.trim().is_empty() => Some(self.describe(&spec.env, "invalid job spec").await?),
+            _ => None,
+        };
+        let job = self.service.submit(&spec, target.as_ref())?;
         Ok(Response::new(SubmitJobResponse { job: Some(job) }))
     }
 
@@ -98,12 +117,7 @@ impl JobService for JobApi {
         if req.data.is_empty() {
             return Err(Status::invalid_argument(format!("invalid dataset: `{}` is empty", req.file_name)));
         }
-        let probe = self.service.probe_env(&req.env)?;
-        let info = tokio::time::timeout(std::time::Duration::from_secs(30), probe)
-            .await
-            .map_err(|_| Status::unavailable(format!("cannot check env `{}`: no worker answered within 30 s", req.env)))?
-            .map_err(|_| Status::unavailable(format!("cannot check env `{}`: the worker went away", req.env)))?
-            .map_err(|e| Status::invalid_argument(format!("invalid dataset: {e}")))?;
+        let info = self.describe(&req.env, "invalid dataset").await?;
         let service = self.service.clone();
         let meta = tokio::task::spawn_blocking(move || service.import_dataset(&req.env, &req.file_name, &req.data, &info))
             .await
@@ -140,6 +154,7 @@ fn dataset_to_wire(m: crate::store::dataset::DatasetMeta) -> Dataset {
         source: m.source,
         seed: m.seed,
         state_only: m.state_only,
+        success_rate: m.success_rate,
     }
 }
 

@@ -3,6 +3,7 @@
 
 pub mod covariance;
 pub mod discriminator;
+pub mod frozen;
 pub mod nets;
 pub mod trainer;
 pub mod wasserstein;

@@ -86,6 +86,26 @@ impl Service {
         self.config.data_dir.join("runs").join(id)
     }
 
+    /// A checkpoint folder of `job` holding `file`: the named folder, or the job's best.
+    /// Errors start with the spec field they concern (`job: …` or `checkpoint: …`).
+    pub fn checkpoint_dir(&self, job: &str, folder: Option<&str>, file: &str) -> Result<PathBuf, String> {
+        if job.is_empty() || job.contains(['/', '\\']) || job.contains("..") {
+            return Err(format!("job: `{job}` is not a job id"));
+        }
+        let checkpoints = self.run_dir(job).join("checkpoints");
+        let folder = match folder {
+            Some(f) => f.to_string(),
+            None => std::fs::read_to_string(checkpoints.join("best.txt"))
+                .map(|s| s.trim().to_string())
+                .map_err(|_| format!("job: job `{job}` has no evaluated checkpoint yet"))?,
+        };
+        let dir = checkpoints.join(&folder);
+        if folder.contains(['/', '\\']) || folder.contains("..") || !dir.join(file).is_file() {
+            return Err(format!("checkpoint: job `{job}` has no checkpoint `{folder}` with {file}"));
+        }
+        Ok(dir)
+    }
+
     /// Jobs that are queued or running in this process.
     pub fn active_jobs(&self) -> Vec<Arc<JobRuntime>> {
         let mut jobs: Vec<_> = lock(&self.jobs).values().cloned().collect();
@@ -97,13 +117,21 @@ impl Service {
         lock(&self.jobs).get(id).cloned()
     }
 
-    pub fn submit(&self, wire: &JobSpec) -> Result<Job, ServiceError> {
+    /// Validates and queues a job. `target` is the env's description, needed (and
+    /// given by the API) for transfer jobs, whose reward must fit it.
+    pub fn submit(&self, wire: &JobSpec, target: Option<&EnvInfo>) -> Result<Job, ServiceError> {
         let lookup = |id: &str| self.registry.dataset(id).ok().flatten();
         let spec = spec::resolve(wire, Some(&lookup))?;
         self.check_env(&spec.env)?;
-        if let Some(c) = &spec.collect {
-            self.registry.job(&c.job)?.ok_or_else(|| SpecError { field: "collect.job".into(), problem: format!("no job `{}`", c.job) })?;
-            crate::learn::collect::checkpoint_dir(self, c).map_err(|p| SpecError { field: "collect".into(), problem: p })?;
+        if let Some(reference) = &spec.reward_checkpoint {
+            let refuse = |problem| SpecError { field: "reward.checkpoint".into(), problem };
+            let ckpt = crate::irl::frozen::locate(self, reference).map_err(refuse)?;
+            let obs_dim = target.map(|t| t.obs_dim).ok_or_else(|| refuse("the target env's observation width is unknown".into()))?;
+            crate::irl::frozen::check_fits(&ckpt, reference, &spec.env, obs_dim).map_err(refuse)?;
+        }
+        if let Some((c, source)) = spec.collect.as_ref().and_then(|c| c.job.as_ref().map(|j| (c, j))) {
+            self.registry.job(source)?.ok_or_else(|| SpecError { field: "collect.job".into(), problem: format!("no job `{source}`") })?;
+            crate::learn::collect::checkpoint_dir(self, source, c.checkpoint.as_deref()).map_err(|p| SpecError { field: "collect".into(), problem: p })?;
         }
         let id = format!("j-{}", &uuid::Uuid::new_v4().simple().to_string()[..12]);
         let resolved = JobSpec::from(&spec);
@@ -316,6 +344,7 @@ impl Service {
             source: format!("imported from {file_name}"),
             seed: None,
             state_only: true,
+            success_rate: None,
         };
         dataset::write_states(&dir, &meta, &states).map_err(|e| ServiceError::InvalidDataset(e.to_string()))?;
         self.registry.put_dataset(&meta)?;

@@ -25,6 +25,9 @@ pub struct ResolvedSpec {
     pub horizon: u32,
     pub irl: Option<IrlSettings>,
     pub collect: Option<CollectSettings>,
+    /// rl jobs only: the frozen learned reward to train on (a transfer job), as
+    /// given in `reward.checkpoint`; checked against the target env at submit.
+    pub reward_checkpoint: Option<String>,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
@@ -93,10 +96,13 @@ pub struct CriticSettings {
 
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct CollectSettings {
-    pub job: String,
+    /// The source job; `None` with `random`.
+    pub job: Option<String>,
     pub checkpoint: Option<String>,
     pub episodes: u32,
     pub deterministic: bool,
+    /// Uniformly random actions (policy version 0 on the workers).
+    pub random: bool,
 }
 
 /// SAC settings; the SB3 / rl-zoo defaults (ALGORITHMS.md §2).
@@ -205,6 +211,16 @@ pub fn resolve(spec: &JobSpec, datasets: Option<DatasetLookup>) -> Result<Resolv
             None
         }
     };
+    let reward = spec.reward.clone().unwrap_or_default();
+    if kind != JobKind::Irl && reward.hidden.is_some() {
+        return Err(bad("reward.hidden", "only applies to irl jobs (a transfer job takes the width from its checkpoint)"));
+    }
+    let reward_checkpoint = match (kind, reward.checkpoint) {
+        (JobKind::Rl, Some(c)) if c.trim().is_empty() => return Err(bad("reward.checkpoint", "empty: name an irl job id, optionally with /<checkpoint folder>")),
+        (JobKind::Rl, c) => c,
+        (_, Some(_)) => return Err(bad("reward.checkpoint", "only applies to rl jobs (reward transfer)")),
+        (_, None) => None,
+    };
     let resolved = ResolvedSpec {
         kind,
         name: spec.name.clone().unwrap_or_else(|| format!("{}-{}", spec.kind, spec.env)),
@@ -221,6 +237,7 @@ pub fn resolve(spec: &JobSpec, datasets: Option<DatasetLookup>) -> Result<Resolv
         horizon,
         irl,
         collect,
+        reward_checkpoint,
     };
     if resolved.sac.rate_tolerance < resolved.rollout.batch_steps as u64 {
         // Below one batch the rate limiter could never grant a worker its next batch.
@@ -350,12 +367,20 @@ fn resolve_irl(spec: &JobSpec, datasets: Option<DatasetLookup>) -> Result<IrlDra
 
 fn resolve_collect(c: Option<&CollectSpec>) -> Result<CollectSettings, SpecError> {
     let c = c.cloned().unwrap_or_default();
-    let job = c.job.clone().filter(|j| !j.is_empty()).ok_or_else(|| bad("collect.job", "missing: name the job whose policy checkpoint to roll out"))?;
+    let random = c.random.unwrap_or(false);
+    let job = c.job.clone().filter(|j| !j.is_empty());
+    match (random, &job) {
+        (false, None) => return Err(bad("collect.job", "missing: name the job whose policy checkpoint to roll out (or set collect.random = true)")),
+        (true, Some(_)) => return Err(bad("collect.job", "leave it unset with collect.random = true")),
+        (true, None) if c.checkpoint.is_some() => return Err(bad("collect.checkpoint", "leave it unset with collect.random = true")),
+        _ => {}
+    }
     Ok(CollectSettings {
         job,
         checkpoint: c.checkpoint.clone(),
         episodes: positive("collect.episodes", c.episodes.unwrap_or(16) as u64)? as u32,
         deterministic: c.deterministic.unwrap_or(true),
+        random,
     })
 }
 
@@ -482,12 +507,17 @@ impl From<&ResolvedSpec> for JobSpec {
                 blocks: Some(i.critic.blocks),
                 hidden: Some(i.critic.hidden),
             }),
-            reward: irl.map(|i| RewardSpec { hidden: Some(i.reward_hidden) }),
+            reward: match (irl, &s.reward_checkpoint) {
+                (Some(i), _) => Some(RewardSpec { hidden: Some(i.reward_hidden), checkpoint: None }),
+                (None, Some(c)) => Some(RewardSpec { hidden: None, checkpoint: Some(c.clone()) }),
+                (None, None) => None,
+            },
             collect: s.collect.as_ref().map(|c| CollectSpec {
-                job: Some(c.job.clone()),
+                job: c.job.clone(),
                 checkpoint: c.checkpoint.clone(),
                 episodes: Some(c.episodes),
                 deterministic: Some(c.deterministic),
+                random: Some(c.random),
             }),
             sac: Some(SacSpec {
                 hidden: s.sac.hidden.clone(),

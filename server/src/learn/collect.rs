@@ -30,24 +30,13 @@ pub fn spawn(service: Arc<Service>, job: Arc<JobRuntime>, env: EnvInfo, rx: Rece
 }
 
 /// The checkpoint folder a collect job rolls out: the named one, or the source job's best.
-pub fn checkpoint_dir(service: &Service, c: &CollectSettings) -> Result<PathBuf, String> {
-    let checkpoints = service.run_dir(&c.job).join("checkpoints");
-    let folder = match &c.checkpoint {
-        Some(f) => f.clone(),
-        None => std::fs::read_to_string(checkpoints.join("best.txt"))
-            .map(|s| s.trim().to_string())
-            .map_err(|_| format!("collect.job: job `{}` has no evaluated checkpoint yet", c.job))?,
-    };
-    let dir = checkpoints.join(&folder);
-    if folder.contains('/') || folder.contains("..") || !dir.join("policy.safetensors").is_file() {
-        return Err(format!("collect.checkpoint: job `{}` has no checkpoint `{folder}`", c.job));
-    }
-    Ok(dir)
+pub fn checkpoint_dir(service: &Service, job: &str, checkpoint: Option<&str>) -> Result<PathBuf, String> {
+    service.checkpoint_dir(job, checkpoint, "policy.safetensors").map_err(|e| format!("collect.{e}"))
 }
 
-fn run(service: &Service, job: &JobRuntime, env: &EnvInfo, rx: &Receiver<LearnerMsg>) -> Result<Option<String>, String> {
-    let c = job.spec.collect.clone().ok_or("collect settings missing")?;
-    let dir = checkpoint_dir(service, &c)?;
+/// Pushes the source checkpoint's policy as version 1; returns the dataset's source line.
+fn push_checkpoint(service: &Service, job: &JobRuntime, c: &CollectSettings, source: &str, env: &EnvInfo) -> Result<String, String> {
+    let dir = checkpoint_dir(service, source, c.checkpoint.as_deref())?;
     let manifest: Manifest = serde_json::from_slice(&std::fs::read(dir.join("manifest.json")).map_err(|e| e.to_string())?).map_err(|e| e.to_string())?;
     if (manifest.obs_dim, manifest.act_dim) != (env.obs_dim, env.act_dim) {
         return Err(format!(
@@ -55,14 +44,25 @@ fn run(service: &Service, job: &JobRuntime, env: &EnvInfo, rx: &Receiver<Learner
             manifest.obs_dim, manifest.act_dim, job.spec.env, env.obs_dim, env.act_dim
         ));
     }
+    let weights = std::fs::read(dir.join("policy.safetensors")).map_err(|e| e.to_string())?;
+    job.policy.send_replace(Policy { version: 1, weights: Arc::new(weights) });
+    let folder = dir.file_name().and_then(|f| f.to_str()).unwrap_or_default();
+    Ok(format!("job {source} checkpoint {folder} ({})", if c.deterministic { "deterministic" } else { "stochastic" }))
+}
+
+fn run(service: &Service, job: &JobRuntime, env: &EnvInfo, rx: &Receiver<LearnerMsg>) -> Result<Option<String>, String> {
+    let c = job.spec.collect.clone().ok_or("collect settings missing")?;
     let horizon = match (job.spec.horizon, env.max_episode_steps) {
         (0, 0) => return Err(format!("horizon: `{}` has no time limit; set horizon in the spec", job.spec.env)),
         (0, h) | (h, _) => h,
     };
-    let weights = std::fs::read(dir.join("policy.safetensors")).map_err(|e| e.to_string())?;
-    job.policy.send_replace(Policy { version: 1, weights: Arc::new(weights) });
+    // Workers act uniformly at random under policy version 0.
+    let (version, source) = match &c.job {
+        Some(source) => (1, push_checkpoint(service, job, &c, source, env)?),
+        None => (0, "uniformly random actions".to_string()),
+    };
     let kind = RolloutKind::Trajectories { deterministic: c.deterministic, horizon };
-    lock(&job.rollouts).push_back(RolloutRequest { policy_version: 1, episodes: c.episodes, seed: job.spec.seed, kind });
+    lock(&job.rollouts).push_back(RolloutRequest { policy_version: version, episodes: c.episodes, seed: job.spec.seed, kind });
     service.wake.notify_one();
 
     let mut episodes: Vec<EpisodeData> = Vec::new();
@@ -86,7 +86,7 @@ fn run(service: &Service, job: &JobRuntime, env: &EnvInfo, rx: &Receiver<Learner
         lengths: Array1::from(episodes.iter().map(|e| e.length).collect::<Vec<_>>()),
     };
     let returns: Vec<f64> = episodes.iter().map(|e| e.episode_return).collect();
-    let folder = dir.file_name().and_then(|f| f.to_str()).unwrap_or_default();
+    let successes: Option<Vec<bool>> = episodes.iter().map(|e| e.success).collect();
     let meta = DatasetMeta {
         id: id.clone(),
         env: job.spec.env.clone(),
@@ -96,9 +96,10 @@ fn run(service: &Service, job: &JobRuntime, env: &EnvInfo, rx: &Receiver<Learner
         act_dim: env.act_dim,
         mean_return: Some(returns.iter().sum::<f64>() / n as f64),
         returns,
-        source: format!("job {} checkpoint {folder} ({})", c.job, if c.deterministic { "deterministic" } else { "stochastic" }),
+        source,
         seed: Some(job.spec.seed),
         state_only: false,
+        success_rate: successes.map(|s| s.iter().filter(|&&x| x).count() as f64 / n as f64),
     };
     dataset::write(&service.config.data_dir.join("datasets"), &meta, &data).map_err(|e| e.to_string())?;
     service.registry.put_dataset(&meta).map_err(|e| e.to_string())?;

@@ -5,6 +5,7 @@
 use super::replay::{ReplayRing, Rows};
 use super::sac::{Losses, Sac, SacConfig};
 use super::weights::to_safetensors;
+use crate::irl::frozen::{self, FrozenReward};
 use crate::irl::trainer::{IrlLosses, IrlTrainer};
 use crate::jobs::runtime::{lock, DecodedBatch, EnvInfo, EpisodeData, EvalOutcome, JobRuntime, LearnerMsg, Policy, RolloutKind, RolloutRequest};
 use crate::jobs::service::Service;
@@ -80,6 +81,8 @@ struct Learner<'a> {
     window: (Instant, u64, u64),
     last_publish: Instant,
     irl: Option<IrlRun>,
+    /// Transfer jobs: the frozen learned reward SAC trains on instead of the env's.
+    frozen_reward: Option<FrozenReward>,
 }
 
 /// The IRL outer loop's state (ALGORITHMS.md §4).
@@ -127,6 +130,14 @@ impl<'a> Learner<'a> {
             }
             None => None,
         };
+        let frozen_reward = match &spec.reward_checkpoint {
+            Some(reference) => {
+                let ckpt = frozen::locate(&service, reference).map_err(|e| format!("reward.checkpoint: {e}"))?;
+                frozen::check_fits(&ckpt, reference, &spec.env, env.obs_dim).map_err(|e| format!("reward.checkpoint: {e}"))?;
+                Some(FrozenReward::load(&ckpt, device)?)
+            }
+            None => None,
+        };
         Ok(Self {
             service,
             job,
@@ -150,6 +161,7 @@ impl<'a> Learner<'a> {
             window: (Instant::now(), 0, 0),
             last_publish: Instant::now(),
             irl,
+            frozen_reward,
         })
     }
 
@@ -231,11 +243,12 @@ impl<'a> Learner<'a> {
             next_obs: batch.next_obs.to_device(self.device),
             terminated: batch.terminated.to_device(self.device),
         };
-        // IRL jobs relabel with the current reward, scoring the state the action
-        // was taken in (f-IRL's `prev_obs` convention); the stored reward is unused.
-        let rewards = match &self.irl {
-            Some(irl) => irl.trainer.relabel(&batch.obs),
-            None => batch.rewards.shallow_clone(),
+        // IRL and transfer jobs relabel with the learned reward, scoring the state the
+        // action was taken in (f-IRL's `prev_obs` convention); the env's reward is unused.
+        let rewards = match (&self.irl, &self.frozen_reward) {
+            (Some(irl), _) => irl.trainer.relabel(&batch.obs),
+            (None, Some(reward)) => reward.score(&batch.obs),
+            (None, None) => batch.rewards.shallow_clone(),
         };
         self.last_losses = self.sac.update(&batch, &rewards);
         self.updates += 1;

@@ -25,6 +25,9 @@ pub struct DatasetMeta {
     pub source: String,
     pub seed: Option<u64>,
     pub state_only: bool,
+    /// Fraction of episodes that ended in success, for envs that report it.
+    #[serde(default)]
+    pub success_rate: Option<f64>,
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -171,6 +174,7 @@ mod tests {
             source: "test".into(),
             seed: None,
             state_only,
+            success_rate: None,
         }
     }
 

@@ -110,22 +110,26 @@ class CriticSpec(_message.Message):
     def __init__(self, optimizer: _Optional[str] = ..., lr: _Optional[float] = ..., weight_decay: _Optional[float] = ..., clip: _Optional[float] = ..., blocks: _Optional[int] = ..., hidden: _Optional[int] = ..., **kwargs) -> None: ...
 
 class RewardSpec(_message.Message):
-    __slots__ = ("hidden",)
+    __slots__ = ("hidden", "checkpoint")
     HIDDEN_FIELD_NUMBER: _ClassVar[int]
+    CHECKPOINT_FIELD_NUMBER: _ClassVar[int]
     hidden: int
-    def __init__(self, hidden: _Optional[int] = ...) -> None: ...
+    checkpoint: str
+    def __init__(self, hidden: _Optional[int] = ..., checkpoint: _Optional[str] = ...) -> None: ...
 
 class CollectSpec(_message.Message):
-    __slots__ = ("job", "checkpoint", "episodes", "deterministic")
+    __slots__ = ("job", "checkpoint", "episodes", "deterministic", "random")
     JOB_FIELD_NUMBER: _ClassVar[int]
     CHECKPOINT_FIELD_NUMBER: _ClassVar[int]
     EPISODES_FIELD_NUMBER: _ClassVar[int]
     DETERMINISTIC_FIELD_NUMBER: _ClassVar[int]
+    RANDOM_FIELD_NUMBER: _ClassVar[int]
     job: str
     checkpoint: str
     episodes: int
     deterministic: bool
-    def __init__(self, job: _Optional[str] = ..., checkpoint: _Optional[str] = ..., episodes: _Optional[int] = ..., deterministic: _Optional[bool] = ...) -> None: ...
+    random: bool
+    def __init__(self, job: _Optional[str] = ..., checkpoint: _Optional[str] = ..., episodes: _Optional[int] = ..., deterministic: _Optional[bool] = ..., random: _Optional[bool] = ...) -> None: ...
 
 class SacSpec(_message.Message):
     __slots__ = ("hidden", "lr", "batch_size", "buffer_size", "gamma", "tau", "alpha", "initial_alpha", "target_entropy", "learning_starts", "update_to_data", "rate_tolerance", "push_every")
@@ -328,7 +332,7 @@ class ArtifactChunk(_message.Message):
     def __init__(self, data: _Optional[bytes] = ..., offset: _Optional[int] = ..., total_size: _Optional[int] = ...) -> None: ...
 
 class Dataset(_message.Message):
-    __slots__ = ("id", "env", "horizon", "episodes", "obs_dim", "act_dim", "returns", "mean_return", "source", "seed", "state_only")
+    __slots__ = ("id", "env", "horizon", "episodes", "obs_dim", "act_dim", "returns", "mean_return", "source", "seed", "state_only", "success_rate")
     ID_FIELD_NUMBER: _ClassVar[int]
     ENV_FIELD_NUMBER: _ClassVar[int]
     HORIZON_FIELD_NUMBER: _ClassVar[int]
@@ -340,6 +344,7 @@ class Dataset(_message.Message):
     SOURCE_FIELD_NUMBER: _ClassVar[int]
     SEED_FIELD_NUMBER: _ClassVar[int]
     STATE_ONLY_FIELD_NUMBER: _ClassVar[int]
+    SUCCESS_RATE_FIELD_NUMBER: _ClassVar[int]
     id: str
     env: str
     horizon: int
@@ -351,7 +356,8 @@ class Dataset(_message.Message):
     source: str
     seed: int
     state_only: bool
-    def __init__(self, id: _Optional[str] = ..., env: _Optional[str] = ..., horizon: _Optional[int] = ..., episodes: _Optional[int] = ..., obs_dim: _Optional[int] = ..., act_dim: _Optional[int] = ..., returns: _Optional[_Iterable[float]] = ..., mean_return: _Optional[float] = ..., source: _Optional[str] = ..., seed: _Optional[int] = ..., state_only: _Optional[bool] = ...) -> None: ...
+    success_rate: float
+    def __init__(self, id: _Optional[str] = ..., env: _Optional[str] = ..., horizon: _Optional[int] = ..., episodes: _Optional[int] = ..., obs_dim: _Optional[int] = ..., act_dim: _Optional[int] = ..., returns: _Optional[_Iterable[float]] = ..., mean_return: _Optional[float] = ..., source: _Optional[str] = ..., seed: _Optional[int] = ..., state_only: _Optional[bool] = ..., success_rate: _Optional[float] = ...) -> None: ...
 
 class ListDatasetsRequest(_message.Message):
     __slots__ = ()

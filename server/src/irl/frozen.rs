@@ -1,0 +1,122 @@
+//! A learned reward checkpoint used frozen by a transfer job (ALGORITHMS.md §9):
+//! finding it, checking it fits the target env, and scoring states with it.
+
+use crate::irl::nets::RewardNet;
+use crate::jobs::service::Service;
+use crate::store::checkpoint::{Manifest, RewardManifest};
+use std::path::{Path, PathBuf};
+use tch::{nn, Device, Tensor};
+
+const REWARD_FILE: &str = "reward.safetensors";
+
+/// A reward checkpoint on disk: its folder and manifest.
+pub struct RewardCheckpoint {
+    pub dir: PathBuf,
+    pub manifest: Manifest,
+    pub reward: RewardManifest,
+}
+
+/// Finds `<job>` (its best checkpoint) or `<job>/<folder>`. Errors are spec problems
+/// of `reward.checkpoint`.
+pub fn locate(service: &Service, reference: &str) -> Result<RewardCheckpoint, String> {
+    let (job, folder) = match reference.split_once('/') {
+        Some((job, folder)) => (job, Some(folder)),
+        None => (reference, None),
+    };
+    let dir = service.checkpoint_dir(job, folder, REWARD_FILE).map_err(|e| match service.registry.job(job) {
+        Ok(None) => format!("no job `{job}`"),
+        _ => format!("`{reference}`: {e} (only irl jobs write learned rewards)"),
+    })?;
+    let manifest: Manifest = std::fs::read(dir.join("manifest.json"))
+        .map_err(|e| e.to_string())
+        .and_then(|b| serde_json::from_slice(&b).map_err(|e| e.to_string()))
+        .map_err(|e| format!("`{reference}`: unreadable manifest.json: {e}"))?;
+    let reward = manifest.reward.clone().ok_or_else(|| format!("`{reference}`: the checkpoint's manifest describes no learned reward"))?;
+    Ok(RewardCheckpoint { dir, manifest, reward })
+}
+
+/// The family an env id belongs to, for the transfer check: the id without its
+/// namespace, version and variant suffix. `stirl/PointMazeIV-v0` → `PointMaze`,
+/// `stirl/AntBroken2-v0` and `Ant-v5` → `Ant`.
+pub fn env_family(id: &str) -> &str {
+    let name = id.rsplit('/').next().unwrap_or(id);
+    let name = name.rsplit_once("-v").filter(|(_, v)| v.chars().all(|c| c.is_ascii_digit())).map_or(name, |(n, _)| n);
+    if let Some(base) = name.strip_prefix("PointMaze") {
+        if base.chars().all(|c| matches!(c, 'I' | 'V')) {
+            return "PointMaze";
+        }
+    }
+    match name.find("Broken") {
+        Some(i) if name[i + 6..].chars().all(|c| c.is_ascii_digit()) => &name[..i],
+        _ => name,
+    }
+}
+
+/// Refuses a reward that cannot apply to `env` with `obs_dim` observations.
+pub fn check_fits(ckpt: &RewardCheckpoint, reference: &str, env: &str, obs_dim: u32) -> Result<(), String> {
+    let source = &ckpt.manifest.env;
+    if ckpt.manifest.obs_dim != obs_dim {
+        return Err(format!("`{reference}` scores {}-wide observations (learned on `{source}`), but `{env}` observes {obs_dim}", ckpt.manifest.obs_dim));
+    }
+    if env_family(source) != env_family(env) {
+        return Err(format!("`{reference}` was learned on `{source}` ({} family); it does not apply to `{env}` ({} family)", env_family(source), env_family(env)));
+    }
+    Ok(())
+}
+
+/// The frozen `r_θ`, on the learner's device.
+pub struct FrozenReward {
+    _vs: nn::VarStore,
+    net: RewardNet,
+}
+
+impl FrozenReward {
+    pub fn load(ckpt: &RewardCheckpoint, device: Device) -> Result<Self, String> {
+        Self::from_file(&ckpt.dir.join(REWARD_FILE), ckpt.manifest.obs_dim as i64, ckpt.reward.hidden as i64, device)
+    }
+
+    fn from_file(path: &Path, obs_dim: i64, hidden: i64, device: Device) -> Result<Self, String> {
+        let mut vs = nn::VarStore::new(device);
+        let net = RewardNet::new(&vs.root(), obs_dim, hidden);
+        vs.load(path).map_err(|e| format!("cannot load the reward {}: {e}", path.display()))?;
+        vs.freeze();
+        Ok(Self { _vs: vs, net })
+    }
+
+    /// `r_θ(s)` of `[n, d]` states, shape `[n]`.
+    pub fn score(&self, obs: &Tensor) -> Tensor {
+        tch::no_grad(|| self.net.forward(obs))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::learn::weights::to_safetensors;
+
+    #[test]
+    fn families_ignore_namespace_version_and_variant() {
+        assert_eq!(env_family("stirl/PointMaze-v0"), "PointMaze");
+        assert_eq!(env_family("stirl/PointMazeIV-v0"), "PointMaze");
+        assert_eq!(env_family("stirl/PointMazeIII-v0"), "PointMaze");
+        assert_eq!(env_family("stirl/AntBroken2-v0"), "Ant");
+        assert_eq!(env_family("Ant-v5"), "Ant");
+        assert_eq!(env_family("Hopper-v5"), "Hopper");
+        assert_ne!(env_family("Walker2d-v5"), env_family("Hopper-v5"));
+    }
+
+    #[test]
+    fn a_loaded_reward_scores_like_the_network_it_was_saved_from() {
+        let vs = nn::VarStore::new(Device::Cpu);
+        let net = RewardNet::new(&vs.root(), 3, 8);
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join(REWARD_FILE);
+        let named: Vec<(String, Tensor)> = vs.variables().into_iter().collect();
+        std::fs::write(&path, to_safetensors(&named, None).unwrap()).unwrap();
+        let frozen = FrozenReward::from_file(&path, 3, 8, Device::Cpu).unwrap();
+        let obs = Tensor::from_slice(&[0.1f32, -0.2, 0.3, 1.0, 2.0, -3.0]).view([2, 3]);
+        let want = tch::no_grad(|| net.forward(&obs));
+        assert!(frozen.score(&obs).allclose(&want, 0.0, 0.0, false));
+        assert!(FrozenReward::from_file(&path, 4, 8, Device::Cpu).is_err(), "a wrong width must not load");
+    }
+}
