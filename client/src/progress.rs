@@ -64,6 +64,9 @@ pub fn summary(job: &Job, wall: Option<Duration>) -> String {
     }
     out += &format!("\n  env steps    {} / {}\n  updates      {}", p.env_steps, p.total_env_steps, p.updates);
     out += &format!("\n  eval return  {} (best {})", fmt_opt(p.eval_return), fmt_opt(job.best_eval_return));
+    if let Some(r) = p.eval_success_rate {
+        out += &format!("\n  success rate {:.0} %", 100.0 * r);
+    }
     if let Some(r) = p.episodic_return {
         out += &format!("\n  train return {r:.1}");
     }

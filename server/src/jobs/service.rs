@@ -151,6 +151,7 @@ impl Service {
             env_steps: 0,
             updates: 0,
             best_eval: None,
+            progress: None,
         };
         self.registry.insert_job(&row)?;
         self.registry.put_artifact(&ArtifactRow { job_id: id.clone(), name: "spec.toml".into(), kind: "spec".into(), size_bytes: toml.len() as u64 })?;
@@ -190,12 +191,16 @@ impl Service {
         let spec: Option<JobSpec> = serde_json::from_str(&row.spec_json).ok();
         let progress = match self.active_job(&row.id) {
             Some(rt) => lock(&rt.progress).clone(),
-            None => Progress {
-                env_steps: row.env_steps,
-                updates: row.updates,
-                total_env_steps: spec.as_ref().and_then(|s| s.total_env_steps).unwrap_or(row.env_steps),
-                eval_return: row.best_eval,
-                ..Default::default()
+            // Finished (or not yet started) jobs: the last progress published,
+            // with the live rates zeroed.
+            None => match row.progress.clone() {
+                Some(p) => Progress { updates_per_s: 0.0, env_steps_per_s: 0.0, workers: 0, ..p },
+                None => Progress {
+                    env_steps: row.env_steps,
+                    updates: row.updates,
+                    total_env_steps: spec.as_ref().and_then(|s| s.total_env_steps).unwrap_or(row.env_steps),
+                    ..Default::default()
+                },
             },
         };
         Job {
@@ -279,7 +284,7 @@ impl Service {
 
     /// Records progress and sends an event to the job's watchers.
     pub fn publish(&self, job: &JobRuntime, progress: Progress, metrics: Vec<stirl_proto::v1::MetricPoint>, best_eval: Option<f64>) {
-        if let Err(e) = self.registry.set_progress(&job.id, progress.env_steps, progress.updates, best_eval) {
+        if let Err(e) = self.registry.set_progress(&job.id, &progress, best_eval) {
             tracing::warn!(job = %job.id, "cannot record progress: {e}");
         }
         *lock(&job.progress) = progress;

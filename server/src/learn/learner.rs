@@ -75,6 +75,7 @@ struct Learner<'a> {
     final_version: Option<u64>,
     best_eval: Option<(f64, String)>,
     last_eval: Option<f64>,
+    last_success_rate: Option<f64>,
     recent_returns: VecDeque<f64>,
     lags: Vec<u64>,
     last_losses: Losses,
@@ -155,6 +156,7 @@ impl<'a> Learner<'a> {
             final_version: None,
             best_eval: None,
             last_eval: None,
+            last_success_rate: None,
             recent_returns: VecDeque::new(),
             lags: Vec::new(),
             last_losses: Losses::default(),
@@ -384,6 +386,7 @@ impl<'a> Learner<'a> {
         if !e.successes.is_empty() {
             let rate = e.successes.iter().filter(|&&s| s).count() as f64 / e.successes.len() as f64;
             self.log.scalar("eval/success_rate", self.steps, rate).map_err(io)?;
+            self.last_success_rate = Some(rate);
         }
         if let (Some(settings), Some(irl)) = (&self.job.spec.irl, &self.irl) {
             let expert = settings.expert_return;
@@ -502,6 +505,7 @@ impl<'a> Learner<'a> {
             env_steps_per_s,
             episodic_return: (!self.recent_returns.is_empty()).then(|| self.recent_returns.iter().sum::<f64>() / self.recent_returns.len() as f64),
             eval_return: self.last_eval,
+            eval_success_rate: self.last_success_rate,
             workers,
             policy_version: self.version,
         };

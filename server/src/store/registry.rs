@@ -3,7 +3,9 @@
 //! One connection behind a std mutex; every call is a short synchronous
 //! statement, so it is never held across an await.
 
+use prost::Message;
 use rusqlite::{params, Connection, OptionalExtension};
+use stirl_proto::v1::Progress;
 use std::path::Path;
 use std::sync::Mutex;
 
@@ -31,6 +33,8 @@ pub struct JobRow {
     pub env_steps: u64,
     pub updates: u64,
     pub best_eval: Option<f64>,
+    /// The last progress the learner published (kept for finished jobs).
+    pub progress: Option<Progress>,
 }
 
 #[derive(Debug, Clone, PartialEq)]
@@ -56,7 +60,8 @@ CREATE TABLE IF NOT EXISTS jobs (
     updated_ms INTEGER NOT NULL,
     env_steps INTEGER NOT NULL DEFAULT 0,
     updates INTEGER NOT NULL DEFAULT 0,
-    best_eval REAL
+    best_eval REAL,
+    progress BLOB
 );
 CREATE TABLE IF NOT EXISTS artifacts (
     job_id TEXT NOT NULL REFERENCES jobs(id),
@@ -92,6 +97,11 @@ impl Registry {
         conn.pragma_update(None, "synchronous", "NORMAL")?;
         conn.pragma_update(None, "foreign_keys", "ON")?;
         conn.execute_batch(SCHEMA)?;
+        // Registries from before the `progress` column: add it in place.
+        let has_progress: bool = conn.query_row("SELECT COUNT(*) > 0 FROM pragma_table_info('jobs') WHERE name = 'progress'", [], |r| r.get(0))?;
+        if !has_progress {
+            conn.execute_batch("ALTER TABLE jobs ADD COLUMN progress BLOB")?;
+        }
         Ok(Self { conn: Mutex::new(conn) })
     }
 
@@ -112,10 +122,10 @@ impl Registry {
         Ok(())
     }
 
-    pub fn set_progress(&self, id: &str, env_steps: u64, updates: u64, best_eval: Option<f64>) -> Result<(), RegistryError> {
+    pub fn set_progress(&self, id: &str, progress: &Progress, best_eval: Option<f64>) -> Result<(), RegistryError> {
         self.conn().execute(
-            "UPDATE jobs SET env_steps = ?2, updates = ?3, best_eval = ?4, updated_ms = ?5 WHERE id = ?1",
-            params![id, env_steps as i64, updates as i64, best_eval, now_ms()],
+            "UPDATE jobs SET env_steps = ?2, updates = ?3, best_eval = ?4, updated_ms = ?5, progress = ?6 WHERE id = ?1",
+            params![id, progress.env_steps as i64, progress.updates as i64, best_eval, now_ms(), progress.encode_to_vec()],
         )?;
         Ok(())
     }
@@ -192,7 +202,7 @@ impl Registry {
     }
 }
 
-const SELECT_JOB: &str = "SELECT id, name, state, reason, spec_json, created_ms, updated_ms, env_steps, updates, best_eval FROM jobs";
+const SELECT_JOB: &str = "SELECT id, name, state, reason, spec_json, created_ms, updated_ms, env_steps, updates, best_eval, progress FROM jobs";
 
 type RawJob = (JobRow, String);
 
@@ -209,6 +219,7 @@ fn read_job(r: &rusqlite::Row) -> rusqlite::Result<RawJob> {
         env_steps: r.get::<_, i64>(7)? as u64,
         updates: r.get::<_, i64>(8)? as u64,
         best_eval: r.get(9)?,
+        progress: r.get::<_, Option<Vec<u8>>>(10)?.and_then(|b| Progress::decode(b.as_slice()).ok()),
     };
     Ok((row, state))
 }
@@ -234,6 +245,7 @@ mod tests {
             env_steps: 0,
             updates: 0,
             best_eval: None,
+            progress: None,
         }
     }
 
@@ -246,7 +258,7 @@ mod tests {
             reg.insert_job(&job("a")).unwrap();
             reg.insert_job(&job("b")).unwrap();
             reg.set_state("a", JobState::Failed, "boom").unwrap();
-            reg.set_progress("b", 10, 5, Some(3.5)).unwrap();
+            reg.set_progress("b", &Progress { env_steps: 10, updates: 5, eval_success_rate: Some(0.5), ..Default::default() }, Some(3.5)).unwrap();
             reg.put_artifact(&ArtifactRow { job_id: "b".into(), name: "spec.toml".into(), kind: "spec".into(), size_bytes: 3 }).unwrap();
         }
         let reg = Registry::open(&path).unwrap();
@@ -254,6 +266,7 @@ mod tests {
         assert_eq!((a.state, a.reason.as_str()), (JobState::Failed, "boom"));
         let b = reg.job("b").unwrap().unwrap();
         assert_eq!((b.env_steps, b.updates, b.best_eval), (10, 5, Some(3.5)));
+        assert_eq!(b.progress.and_then(|p| p.eval_success_rate), Some(0.5));
         assert_eq!(reg.unfinished_jobs().unwrap().len(), 1);
         assert_eq!(reg.artifacts("b").unwrap()[0].name, "spec.toml");
         assert!(reg.job("zzz").unwrap().is_none());

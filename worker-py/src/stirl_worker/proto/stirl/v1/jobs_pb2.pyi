@@ -188,7 +188,7 @@ class LearnerSpec(_message.Message):
     def __init__(self, device: _Optional[str] = ..., threads: _Optional[int] = ...) -> None: ...
 
 class Progress(_message.Message):
-    __slots__ = ("env_steps", "total_env_steps", "updates", "updates_per_s", "env_steps_per_s", "episodic_return", "eval_return", "workers", "policy_version")
+    __slots__ = ("env_steps", "total_env_steps", "updates", "updates_per_s", "env_steps_per_s", "episodic_return", "eval_return", "workers", "policy_version", "eval_success_rate")
     ENV_STEPS_FIELD_NUMBER: _ClassVar[int]
     TOTAL_ENV_STEPS_FIELD_NUMBER: _ClassVar[int]
     UPDATES_FIELD_NUMBER: _ClassVar[int]
@@ -198,6 +198,7 @@ class Progress(_message.Message):
     EVAL_RETURN_FIELD_NUMBER: _ClassVar[int]
     WORKERS_FIELD_NUMBER: _ClassVar[int]
     POLICY_VERSION_FIELD_NUMBER: _ClassVar[int]
+    EVAL_SUCCESS_RATE_FIELD_NUMBER: _ClassVar[int]
     env_steps: int
     total_env_steps: int
     updates: int
@@ -207,7 +208,8 @@ class Progress(_message.Message):
     eval_return: float
     workers: int
     policy_version: int
-    def __init__(self, env_steps: _Optional[int] = ..., total_env_steps: _Optional[int] = ..., updates: _Optional[int] = ..., updates_per_s: _Optional[float] = ..., env_steps_per_s: _Optional[float] = ..., episodic_return: _Optional[float] = ..., eval_return: _Optional[float] = ..., workers: _Optional[int] = ..., policy_version: _Optional[int] = ...) -> None: ...
+    eval_success_rate: float
+    def __init__(self, env_steps: _Optional[int] = ..., total_env_steps: _Optional[int] = ..., updates: _Optional[int] = ..., updates_per_s: _Optional[float] = ..., env_steps_per_s: _Optional[float] = ..., episodic_return: _Optional[float] = ..., eval_return: _Optional[float] = ..., workers: _Optional[int] = ..., policy_version: _Optional[int] = ..., eval_success_rate: _Optional[float] = ...) -> None: ...
 
 class Job(_message.Message):
     __slots__ = ("id", "name", "state", "reason", "spec", "progress", "created_unix_ms", "updated_unix_ms", "best_eval_return")
