@@ -28,7 +28,7 @@ def test_collect_then_every_irl_algorithm_runs(server, start_worker, tmp_path):
 
     expert_spec = tmp_path / "expert.toml"
     expert_spec.write_text((EXAMPLES / "sac" / "point_maze_expert.toml").read_text()
-                           .replace("total_env_steps = 20000", "total_env_steps = 3000").replace("every_steps = 2000", "every_steps = 1500"))
+                           .replace("total_env_steps = 30000", "total_env_steps = 3000").replace("every_steps = 5000", "every_steps = 1500"))
     expert = wait_final(server, submit(server, expert_spec), 300)
     assert expert.state == jobs_pb2.JOB_STATE_SUCCEEDED, expert.reason
 
@@ -94,16 +94,25 @@ def test_collect_then_every_irl_algorithm_runs(server, start_worker, tmp_path):
 
 
 def check_transfer(server, tmp_path, reward_job: str, expert_job: str) -> None:
-    """The transfer example with a smoke budget, the random reference, and refusals."""
-    spec = tmp_path / "transfer.toml"
-    text = (EXAMPLES / "transfer" / "point_maze_iv.toml").read_text().replace("REWARD_CHECKPOINT", reward_job)
-    spec.write_text(text.replace("total_env_steps = 30000", "total_env_steps = 2000").replace("every_steps = 5000", "every_steps = 1000"))
-    job = wait_final(server, submit(server, spec), 300)
-    assert job.state == jobs_pb2.JOB_STATE_SUCCEEDED, job.reason
-    run_dir = server.data_dir / "runs" / job.id
-    tags = {json.loads(line)["tag"] for line in (run_dir / "metrics.jsonl").read_text().splitlines()}
-    assert {"eval/return", "eval/success_rate"} <= tags
-    assert f'checkpoint = "{reward_job}"' in (run_dir / "spec.toml").read_text()
+    """`stirl transfer` at a smoke budget (the transfer job, SAC on the true reward and
+    the random reference, on the transfer example), then the refusals."""
+    report = tmp_path / "transfer.json"
+    out = cli(server, "transfer", reward_job, "--envs", "stirl/PointMazeIV-v0,stirl/PointMazeI-v0", "--steps", "2000",
+              "--json", str(report), timeout=600)
+    assert out.returncode == 0, out.stderr
+    lines = out.stdout.splitlines()
+    assert lines[0].split() == ["ENV", "TRANSFER", "TRUE-REWARD", "SAC", "RANDOM"], out.stdout
+    assert [line.split()[0] for line in lines[2:]] == ["stirl/PointMazeIV-v0", "stirl/PointMazeI-v0"], out.stdout
+    rows = json.loads(report.read_text())
+    for row in rows:
+        for side in ("transfer", "true_reward", "random"):
+            assert row[side]["state"] == "succeeded", row
+            assert math.isfinite(row[side]["mean_return"]) and 0.0 <= row[side]["success_rate"] <= 1.0, row
+        assert row["random"]["success_rate"] < 0.2, row
+    transfer_job = rows[0]["transfer"]["job"]
+    spec = (server.data_dir / "runs" / transfer_job / "spec.toml").read_text()
+    assert f'checkpoint = "{reward_job}"' in spec and 'env = "stirl/PointMazeIV-v0"' in spec and "total_env_steps = 2000" in spec
+    assert "checkpoint" not in (server.data_dir / "runs" / rows[0]["true_reward"]["job"] / "spec.toml").read_text()
 
     random = wait_final(server, submit(server, EXAMPLES / "collect" / "point_maze_random.toml"), 120)
     assert random.state == jobs_pb2.JOB_STATE_SUCCEEDED, random.reason
@@ -111,6 +120,8 @@ def check_transfer(server, tmp_path, reward_job: str, expert_job: str) -> None:
     assert dataset.env == "stirl/PointMazeIV-v0" and dataset.episodes == 10 and dataset.source == "uniformly random actions"
     assert dataset.HasField("success_rate") and 0.0 <= dataset.success_rate < 0.2, dataset
 
+    # The transfer example's placeholder, filled in; then five refusals.
+    text = (EXAMPLES / "transfer" / "point_maze_iv.toml").read_text().replace("REWARD_CHECKPOINT", reward_job)
     before = len(server.jobs.ListJobs(jobs_pb2.ListJobsRequest()).jobs)
     for env, reference, message in [
         ("Hopper-v5", reward_job, f"reward.checkpoint: `{reward_job}` scores 4-wide observations (learned on `stirl/PointMaze-v0`), but `Hopper-v5` observes 11"),

@@ -3,6 +3,7 @@
 
 pub mod embedded;
 pub mod progress;
+pub mod transfer;
 
 use std::path::PathBuf;
 use stirl_proto::v1::job_service_client::JobServiceClient;

@@ -54,6 +54,24 @@ enum Cmd {
     /// Expert datasets written by collect jobs.
     #[command(subcommand)]
     Datasets(DatasetsCmd),
+    /// Train SAC on a learned reward in several envs, beside SAC on the true
+    /// reward and a random policy in each, and print the comparison.
+    Transfer {
+        /// The reward: an irl job id (its best checkpoint) or JOB/CHECKPOINT-FOLDER.
+        reward: String,
+        /// Target env ids, comma-separated.
+        #[arg(long, value_delimiter = ',', required = true)]
+        envs: Vec<String>,
+        /// Base rl spec for the learners (default: examples/transfer/point_maze_iv.toml).
+        #[arg(long)]
+        spec: Option<PathBuf>,
+        /// Env steps of each learner (default: the base spec's).
+        #[arg(long)]
+        steps: Option<u64>,
+        /// Also write the report as JSON here.
+        #[arg(long)]
+        json: Option<PathBuf>,
+    },
     /// Download an artifact.
     Download {
         job: String,
@@ -196,6 +214,29 @@ async fn run(cli: Cli) -> anyhow::Result<i32> {
             let d = grpc(client.import_dataset(ImportDatasetRequest { env, file_name, data }).await)?;
             println!("{} ({} episodes x {} steps of {})", d.id, d.episodes, d.horizon, d.env);
             Ok(0)
+        }
+        Cmd::Transfer { reward, envs, spec, steps, json } => {
+            let mut base = match &spec {
+                Some(path) => read_spec(path)?,
+                None => stirl_server::jobs::spec::parse_toml(stirl::transfer::DEFAULT_BASE).map_err(anyhow::Error::msg)?,
+            };
+            if steps.is_some() {
+                base.total_env_steps = steps;
+            }
+            let plans = envs.iter().map(|env| stirl::transfer::plan(&base, &reward, env)).collect::<anyhow::Result<Vec<_>>>()?;
+            let mut client = connect(&cli.conn).await?;
+            let ids = stirl::transfer::submit(&mut client, &plans).await?;
+            for (p, [t, s, r]) in plans.iter().zip(&ids) {
+                eprintln!("{}: transfer {t}, true-reward SAC {s}, random {r}", p.env);
+            }
+            let all: Vec<String> = ids.iter().flatten().cloned().collect();
+            let jobs = stirl::transfer::wait_all(&mut client, &all).await?;
+            let rows = stirl::transfer::report(&mut client, &plans, &ids, &jobs).await?;
+            print!("{}", stirl::transfer::table(&rows));
+            if let Some(path) = json {
+                stirl_server::store::atomic::write_atomic(&path, serde_json::to_string_pretty(&rows)?.as_bytes()).with_context(|| format!("writing {}", path.display()))?;
+            }
+            Ok(if jobs.values().all(|j| state_name(j) == "succeeded") { 0 } else { 1 })
         }
         Cmd::Download { job, name, output } => {
             let mut client = connect(&cli.conn).await?;

@@ -34,9 +34,7 @@ pub fn dispatch(service: &Arc<Service>) {
     expire_leases(service, &mut pool, &jobs);
     describe_envs(&mut pool, &jobs);
     assign_collectors(&mut pool, &jobs);
-    for w in pool.workers.values_mut() {
-        feed_collector(w, &jobs);
-    }
+    feed_collectors(&mut pool, &jobs);
     assign_rollouts(&mut pool, &jobs);
     service.metrics.workers_connected.set(pool.connected() as i64);
 }
@@ -92,8 +90,9 @@ fn describe_envs(pool: &mut WorkerPool, jobs: &[Arc<JobRuntime>]) {
     }
 }
 
-/// Gives every idle worker to the learning job with the fewest workers, and
-/// moves an idle-between-batches worker from a job above its fair share to one below.
+/// Gives every idle worker to the learning job with the fewest workers. A worker
+/// whose job has two or more workers more than another job it could serve is
+/// drained (no new credits) and moves once its granted batches are in.
 fn assign_collectors(pool: &mut WorkerPool, jobs: &[Arc<JobRuntime>]) {
     let learning: Vec<&Arc<JobRuntime>> =
         jobs.iter().filter(|j| j.spec.kind != JobKind::Collect && j.is_learning() && j.received() < j.spec.total_env_steps).collect();
@@ -108,13 +107,17 @@ fn assign_collectors(pool: &mut WorkerPool, jobs: &[Arc<JobRuntime>]) {
             .filter(|j| j.spec.rollout.max_workers == 0 || count(pool, &j.id) < j.spec.rollout.max_workers as usize)
             .collect();
         let Some(best) = candidates.iter().min_by_key(|j| (count(pool, &j.id), j.id.clone())) else { continue };
-        let movable = match &current {
-            None => true,
-            Some((job_id, _)) if !learning.iter().any(|j| &j.id == job_id) => true,
+        let (movable, surplus) = match &current {
+            None => (true, false),
+            Some((job_id, _)) if !learning.iter().any(|j| &j.id == job_id) => (true, false),
             Some((job_id, outstanding)) => {
-                *outstanding == 0 && job_id != &best.id && count(pool, job_id) > count(pool, &best.id) + 1
+                let surplus = job_id != &best.id && count(pool, job_id) > count(pool, &best.id) + 1;
+                (surplus && *outstanding == 0, surplus)
             }
         };
+        if let Some(task) = pool.workers.get_mut(&session).and_then(|w| w.collect.as_mut()) {
+            task.draining = surplus;
+        }
         if movable {
             let task_id = pool.task_id();
             start_collect(pool.workers.get_mut(&session).expect("listed above"), best, task_id);
@@ -138,22 +141,53 @@ fn start_collect(w: &mut Worker, job: &JobRuntime, task_id: u64) {
         ..Default::default()
     };
     if w.send(Msg::Assign(assign)) {
-        w.collect = Some(CollectTask { task_id, job_id: job.id.clone(), batch_steps: job.spec.rollout.batch_steps as u64, outstanding: 0, next_seq: 0 });
+        w.collect = Some(CollectTask {
+            task_id,
+            job_id: job.id.clone(),
+            batch_steps: job.spec.rollout.batch_steps as u64,
+            outstanding: 0,
+            next_seq: 0,
+            granted: 0,
+            draining: false,
+        });
     }
 }
 
-/// Sends a collecting worker its job's newest policy, then credits as the rate limiter allows.
-fn feed_collector(w: &mut Worker, jobs: &[Arc<JobRuntime>]) {
-    let Some(task) = w.collect.as_ref() else { return };
-    let Some(job) = find(jobs, &task.job_id) else { return };
-    send_policy(w, job);
-    let task = w.collect.as_mut().expect("checked above");
-    while task.outstanding < CREDIT_WINDOW * task.batch_steps && job.may_grant(task.batch_steps) {
-        if !w.outbox.try_send(Ok(credit(task.task_id))).is_ok() {
-            break;
+/// Sends collecting workers their job's newest policy, then credits as the rate
+/// limiter allows: one batch per worker per round, least-served worker first, so
+/// that when the limiter admits only a few batches they spread over all workers.
+fn feed_collectors(pool: &mut WorkerPool, jobs: &[Arc<JobRuntime>]) {
+    let mut collectors: Vec<(&mut Worker, &Arc<JobRuntime>)> = pool
+        .workers
+        .values_mut()
+        .filter_map(|w| {
+            let job = find(jobs, &w.collect.as_ref()?.job_id)?;
+            Some((w, job))
+        })
+        .collect();
+    for (w, job) in collectors.iter_mut() {
+        send_policy(w, job);
+    }
+    let wants_credit = |w: &Worker, job: &JobRuntime| {
+        w.collect.as_ref().is_some_and(|t| !t.draining && t.outstanding < CREDIT_WINDOW * t.batch_steps && job.may_grant(t.batch_steps))
+    };
+    loop {
+        collectors.retain(|(w, job)| wants_credit(w, job));
+        if collectors.is_empty() {
+            return;
         }
-        task.outstanding += task.batch_steps;
-        job.counters.in_flight.fetch_add(task.batch_steps, Ordering::Relaxed);
+        collectors.sort_by_key(|(w, _)| w.collect.as_ref().map(|t| (t.outstanding, t.granted)));
+        // A worker whose outbox is full leaves the round (and gets credits next pass).
+        collectors.retain_mut(|(w, job)| {
+            let Some(task) = w.collect.as_mut() else { return false };
+            if !job.may_grant(task.batch_steps) || w.outbox.try_send(Ok(credit(task.task_id))).is_err() {
+                return false;
+            }
+            task.outstanding += task.batch_steps;
+            task.granted += 1;
+            job.counters.in_flight.fetch_add(task.batch_steps, Ordering::Relaxed);
+            true
+        });
     }
 }
 

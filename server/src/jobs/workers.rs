@@ -19,6 +19,11 @@ pub struct CollectTask {
     pub outstanding: u64,
     /// Next expected batch `seq`.
     pub next_seq: u64,
+    /// Batches granted on this task so far: the least-served worker is credited first.
+    pub granted: u64,
+    /// The job has more than its share of workers: no new credits, so the worker
+    /// runs dry and can move to a job with fewer.
+    pub draining: bool,
 }
 
 #[derive(Debug)]

@@ -73,7 +73,10 @@ struct Learner<'a> {
     next_eval_at: u64,
     rollouts_requested: u64,
     final_version: Option<u64>,
-    best_eval: Option<(f64, String)>,
+    /// The best evaluated checkpoint: ((success rate, return), folder). Goal-reaching
+    /// envs rank by success first, so "best" is the checkpoint that reaches the goal
+    /// most often; other envs have no success rate and rank by return.
+    best_eval: Option<((f64, f64), String)>,
     last_eval: Option<f64>,
     last_success_rate: Option<f64>,
     recent_returns: VecDeque<f64>,
@@ -447,8 +450,9 @@ impl<'a> Learner<'a> {
         let written = checkpoint::write(&dir, &manifest, &files).map_err(io)?;
         let folder = written.file_name().and_then(|n| n.to_str()).unwrap_or_default().to_string();
         if let Some(r) = eval_return {
-            if self.best_eval.as_ref().is_none_or(|(best, _)| r > *best) {
-                self.best_eval = Some((r, folder.clone()));
+            let key = (self.last_success_rate.unwrap_or(0.0), r);
+            if self.best_eval.as_ref().is_none_or(|(best, _)| key > *best) {
+                self.best_eval = Some((key, folder.clone()));
             }
         }
         for file in files.iter().map(|(f, _)| f.as_str()).chain(["manifest.json"]) {
@@ -510,7 +514,7 @@ impl<'a> Learner<'a> {
             policy_version: self.version,
         };
         let metrics = self.log.take_pending();
-        self.service.publish(self.job, progress, metrics, self.best_eval.as_ref().map(|(r, _)| *r));
+        self.service.publish(self.job, progress, metrics, self.best_eval.as_ref().map(|((_, r), _)| *r));
         Ok(())
     }
 }

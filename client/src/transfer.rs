@@ -1,0 +1,202 @@
+//! `stirl transfer`: a learned reward trained on in several envs, beside the two
+//! references of ALGORITHMS.md §9 (SAC on the true reward, a random policy), and
+//! the report that compares them.
+
+use crate::{state_name, status_line, Client};
+use indicatif::{ProgressBar, ProgressStyle};
+use std::collections::HashMap;
+use std::io::IsTerminal;
+use std::time::Duration;
+use stirl_proto::v1::{CollectSpec, GetDatasetRequest, GetJobRequest, Job, JobSpec, RewardSpec, SubmitJobRequest};
+
+/// The default base spec: the PointMaze transfer example.
+pub const DEFAULT_BASE: &str = include_str!("../../examples/transfer/point_maze_iv.toml");
+
+/// The three jobs submitted for one target env.
+#[derive(Debug, Clone, PartialEq)]
+pub struct EnvJobs {
+    pub env: String,
+    pub transfer: JobSpec,
+    pub true_reward: JobSpec,
+    pub random: JobSpec,
+}
+
+/// Derives the transfer job, the true-reward reference and the random reference
+/// for `env` from an `rl` base spec.
+pub fn plan(base: &JobSpec, reward: &str, env: &str) -> anyhow::Result<EnvJobs> {
+    anyhow::ensure!(base.kind == "rl", "the base spec must be an rl job, not `{}`", base.kind);
+    let short = env.rsplit('/').next().unwrap_or(env);
+    let true_reward = JobSpec { env: env.to_string(), reward: None, name: Some(format!("true-reward-{short}")), ..base.clone() };
+    let transfer = JobSpec {
+        name: Some(format!("transfer-{short}")),
+        reward: Some(RewardSpec { hidden: None, checkpoint: Some(reward.to_string()) }),
+        ..true_reward.clone()
+    };
+    let episodes = base.eval.as_ref().and_then(|e| e.episodes).unwrap_or(10);
+    let random = JobSpec {
+        kind: "collect".into(),
+        name: Some(format!("random-{short}")),
+        env: env.to_string(),
+        seed: base.seed,
+        collect: Some(CollectSpec { random: Some(true), episodes: Some(episodes), ..Default::default() }),
+        ..Default::default()
+    };
+    Ok(EnvJobs { env: env.to_string(), transfer, true_reward, random })
+}
+
+/// One row of the report: (return, success rate) of each of the three.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct Row {
+    pub env: String,
+    pub transfer: Outcome,
+    pub true_reward: Outcome,
+    pub random: Outcome,
+}
+
+#[derive(Debug, Clone, Default, PartialEq, serde::Serialize)]
+pub struct Outcome {
+    pub job: String,
+    pub state: String,
+    pub mean_return: Option<f64>,
+    pub success_rate: Option<f64>,
+}
+
+/// Submits every job; returns the ids per env, in `plans` order.
+pub async fn submit(client: &mut Client, plans: &[EnvJobs]) -> anyhow::Result<Vec<[String; 3]>> {
+    let mut ids = Vec::new();
+    for p in plans {
+        let mut three = Vec::new();
+        for spec in [&p.transfer, &p.true_reward, &p.random] {
+            let job = client
+                .submit_job(SubmitJobRequest { spec: Some(spec.clone()) })
+                .await
+                .map_err(|s| anyhow::anyhow!("{} ({}): {}", p.env, spec.name.as_deref().unwrap_or_default(), status_line(&s)))?
+                .into_inner()
+                .job
+                .ok_or_else(|| anyhow::anyhow!("server returned no job"))?;
+            three.push(job.id);
+        }
+        ids.push(three.try_into().expect("three jobs"));
+    }
+    Ok(ids)
+}
+
+fn is_final(job: &Job) -> bool {
+    matches!(state_name(job), "succeeded" | "failed" | "cancelled")
+}
+
+/// Polls until every job has ended, with one progress bar over all their env steps.
+pub async fn wait_all(client: &mut Client, ids: &[String]) -> anyhow::Result<HashMap<String, Job>> {
+    let tty = std::io::stderr().is_terminal();
+    let bar = if tty { ProgressBar::new(0) } else { ProgressBar::hidden() };
+    bar.set_style(ProgressStyle::with_template("{spinner} [{elapsed_precise}] {bar:30} {pos}/{len} steps  {msg}").expect("valid template"));
+    let mut polls = 0u64;
+    loop {
+        let mut jobs = HashMap::new();
+        for id in ids {
+            let job = client.get_job(GetJobRequest { id: id.clone() }).await.map_err(|s| anyhow::anyhow!(status_line(&s)))?.into_inner();
+            jobs.insert(id.clone(), job);
+        }
+        let (done, steps, total) = jobs.values().fold((0, 0, 0), |(d, s, t), j| {
+            let p = j.progress.unwrap_or_default();
+            (d + is_final(j) as usize, s + p.env_steps, t + p.total_env_steps)
+        });
+        bar.set_length(total);
+        bar.set_position(steps);
+        bar.set_message(format!("{done}/{} jobs finished", ids.len()));
+        // Without a terminal, a plain line every 10 s.
+        if !tty && polls % 5 == 0 {
+            eprintln!("transfer: {done}/{} jobs finished, {steps}/{total} env steps", ids.len());
+        }
+        if done == ids.len() {
+            bar.finish_and_clear();
+            return Ok(jobs);
+        }
+        polls += 1;
+        tokio::time::sleep(Duration::from_secs(2)).await;
+    }
+}
+
+fn learner_outcome(job: &Job) -> Outcome {
+    let p = job.progress.unwrap_or_default();
+    Outcome { job: job.id.clone(), state: state_name(job).into(), mean_return: p.eval_return, success_rate: p.eval_success_rate }
+}
+
+/// The random reference: the mean return and success rate of its dataset.
+async fn random_outcome(client: &mut Client, job: &Job) -> anyhow::Result<Outcome> {
+    let mut out = Outcome { job: job.id.clone(), state: state_name(job).into(), ..Default::default() };
+    if let Some(dataset) = job.reason.strip_prefix("wrote dataset ") {
+        let d = client.get_dataset(GetDatasetRequest { id: dataset.to_string() }).await.map_err(|s| anyhow::anyhow!(status_line(&s)))?.into_inner();
+        out.mean_return = d.mean_return;
+        out.success_rate = d.success_rate;
+    }
+    Ok(out)
+}
+
+/// The report rows, in `plans` order.
+pub async fn report(client: &mut Client, plans: &[EnvJobs], ids: &[[String; 3]], jobs: &HashMap<String, Job>) -> anyhow::Result<Vec<Row>> {
+    let mut rows = Vec::new();
+    for (p, [t, s, r]) in plans.iter().zip(ids) {
+        rows.push(Row { env: p.env.clone(), transfer: learner_outcome(&jobs[t]), true_reward: learner_outcome(&jobs[s]), random: random_outcome(client, &jobs[r]).await? });
+    }
+    Ok(rows)
+}
+
+fn cell(o: &Outcome) -> String {
+    let ret = o.mean_return.map(|r| format!("{r:.1}")).unwrap_or_else(|| "-".into());
+    let success = o.success_rate.map(|s| format!("{:.0} %", 100.0 * s)).unwrap_or_else(|| "-".into());
+    let failed = if o.state == "succeeded" { "" } else { " (!)" };
+    format!("{ret:>8} {success:>6}{failed}")
+}
+
+/// The report as a table: per env, the final eval return and success rate of the
+/// transfer job and the references. `(!)` marks a job that did not succeed.
+pub fn table(rows: &[Row]) -> String {
+    let env_w = rows.iter().map(|r| r.env.len()).max().unwrap_or(3).max(3);
+    let mut out = format!("{:<env_w$}  {:>15}  {:>15}  {:>15}\n", "ENV", "TRANSFER", "TRUE-REWARD SAC", "RANDOM");
+    out += &format!("{:<env_w$}  {:>15}  {:>15}  {:>15}\n", "", "return success", "return success", "return success");
+    for r in rows {
+        out += &format!("{:<env_w$}  {:>15}  {:>15}  {:>15}\n", r.env, cell(&r.transfer), cell(&r.true_reward), cell(&r.random));
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn plans_three_jobs_that_differ_only_where_they_must() {
+        let base = stirl_server::jobs::spec::parse_toml(DEFAULT_BASE).unwrap();
+        let p = plan(&base, "j-abc", "stirl/PointMazeII-v0").unwrap();
+        assert_eq!(p.transfer.env, "stirl/PointMazeII-v0");
+        assert_eq!(p.transfer.reward.as_ref().and_then(|r| r.checkpoint.as_deref()), Some("j-abc"));
+        assert_eq!(p.true_reward.reward, None);
+        assert_eq!(JobSpec { reward: None, name: None, ..p.transfer.clone() }, JobSpec { name: None, ..p.true_reward.clone() });
+        assert_eq!((p.transfer.name.as_deref(), p.true_reward.name.as_deref()), (Some("transfer-PointMazeII-v0"), Some("true-reward-PointMazeII-v0")));
+        assert_eq!(p.random.kind, "collect");
+        assert_eq!(p.random.collect.as_ref().and_then(|c| c.random), Some(true));
+        assert_eq!(p.random.collect.as_ref().and_then(|c| c.episodes), Some(10));
+        // Every planned spec passes the server's own validation.
+        for spec in [&p.transfer, &p.true_reward, &p.random] {
+            stirl_server::jobs::spec::resolve(spec, None).unwrap();
+        }
+        let collect = JobSpec { kind: "collect".into(), ..base };
+        assert!(plan(&collect, "j", "e").unwrap_err().to_string().contains("must be an rl job"));
+    }
+
+    #[test]
+    fn the_table_shows_returns_success_and_failures() {
+        let o = |r: Option<f64>, s: Option<f64>, state: &str| Outcome { job: "j".into(), state: state.into(), mean_return: r, success_rate: s };
+        let rows = vec![Row {
+            env: "stirl/PointMazeIV-v0".into(),
+            transfer: o(Some(-12.34), Some(0.9), "succeeded"),
+            true_reward: o(Some(-10.0), Some(1.0), "succeeded"),
+            random: o(Some(-55.5), None, "failed"),
+        }];
+        let t = table(&rows);
+        let line = t.lines().nth(2).unwrap();
+        assert!(line.starts_with("stirl/PointMazeIV-v0"), "{t}");
+        assert!(line.contains("-12.3   90 %") && line.contains("-10.0  100 %") && line.contains("-55.5      - (!)"), "{t}");
+    }
+}

@@ -1,0 +1,60 @@
+"""Slow acceptance check of reward transfer (ALGORITHMS.md §9.1): a reward learned
+by ST-IRL on stirl/PointMaze-v0 from 1 expert trajectory, transferred to
+stirl/PointMazeIV-v0 (the wall anchored on the other side).
+
+Budget, all from the examples, seed 0, 2 workers: the expert 30 000 env steps
+(examples/sac/point_maze_expert.toml), 1 deterministic trajectory
+(examples/collect/point_maze.toml), ST-IRL 30 iterations of 500 SAC steps
+(examples/irl/point_maze_st_irl.toml), then SAC for 30 000 env steps on the frozen
+reward (examples/transfer/point_maze_iv.toml). Bar: the transfer policy reaches
+the goal in >= 80 % of 10 deterministic eval episodes; a uniformly random policy
+in < 20 %. Run with `scripts/test.sh --slow -k transfer`. README "Slow checks"
+has the figures of the last run."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+from conftest import EXAMPLES, cli, connected_workers, wait_final, wait_for
+
+from stirl_worker.proto.stirl.v1 import jobs_pb2
+
+TRANSFER_SUCCESS_BAR = 0.8
+RANDOM_SUCCESS_BAR = 0.2
+
+
+def submit(server, path) -> str:
+    out = cli(server, "submit", str(path))
+    assert out.returncode == 0, out.stderr
+    return out.stdout.strip()
+
+
+def finished(server, path, timeout: float) -> jobs_pb2.Job:
+    job = wait_final(server, submit(server, path), timeout)
+    assert job.state == jobs_pb2.JOB_STATE_SUCCEEDED, job.reason
+    return job
+
+
+@pytest.mark.slow
+def test_a_point_maze_reward_transfers_to_the_mirrored_wall(server, start_worker, tmp_path):
+    start_worker("w0")
+    start_worker("w1")
+    wait_for(lambda: connected_workers(server) == 2, 60, "2 workers to connect")
+
+    expert = finished(server, EXAMPLES / "sac" / "point_maze_expert.toml", 1800)
+    collect = tmp_path / "collect.toml"
+    collect.write_text((EXAMPLES / "collect" / "point_maze.toml").read_text().replace("EXPERT_JOB_ID", expert.id))
+    dataset = finished(server, collect, 300).reason.removeprefix("wrote dataset ")
+    irl = tmp_path / "irl.toml"
+    irl.write_text((EXAMPLES / "irl" / "point_maze_st_irl.toml").read_text().replace("DATASET_ID", dataset))
+    reward_job = finished(server, irl, 2400)
+
+    report = tmp_path / "transfer.json"
+    out = cli(server, "transfer", reward_job.id, "--envs", "stirl/PointMazeIV-v0", "--json", str(report), timeout=3600)
+    print(out.stdout)
+    assert out.returncode == 0, out.stderr
+    row = json.loads(report.read_text())[0]
+    print(json.dumps({"expert": expert.progress.eval_success_rate, "irl_eval_return": reward_job.progress.eval_return, **row}))
+    assert row["random"]["success_rate"] < RANDOM_SUCCESS_BAR, row
+    assert row["transfer"]["success_rate"] >= TRANSFER_SUCCESS_BAR, row
