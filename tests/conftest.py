@@ -64,20 +64,27 @@ class Server:
 
     def __init__(self, data_dir: Path, lease_ms: int = 2000, tls: tuple[Path, Path, Path] | None = None):
         self.data_dir = data_dir
+        self.lease_ms = lease_ms
         self.client_token = secrets.token_hex(16)
         self.worker_token = secrets.token_hex(16)
+        self.tls = tls
         self.tls_ca = tls[0] if tls else None
         self.log_path = data_dir / "server.log"
-        ready = data_dir / "ready.json"
         data_dir.mkdir(parents=True, exist_ok=True)
         self._log = open(self.log_path, "ab")
+        self._launch("127.0.0.1:0")
+
+    def _launch(self, listen: str) -> None:
+        ready = self.data_dir / "ready.json"
+        ready.unlink(missing_ok=True)  # a restart must not read the previous process's file
+        tls = self.tls
         self.proc = subprocess.Popen(
             [
                 str(BIN / "stirl-server"),
-                "--listen", "127.0.0.1:0",
+                "--listen", listen,
                 "--metrics-listen", "127.0.0.1:0",
-                "--data-dir", str(data_dir),
-                "--lease-ms", str(lease_ms),
+                "--data-dir", str(self.data_dir),
+                "--lease-ms", str(self.lease_ms),
                 "--heartbeat-ms", "300",
                 "--ready-file", str(ready),
                 *(["--tls-cert", str(tls[1]), "--tls-key", str(tls[2])] if tls else []),
@@ -98,6 +105,16 @@ class Server:
         self.metrics_url = f"http://{info['metrics']}/metrics"
         self.channel = self.open_channel()
         self.jobs = jobs_pb2_grpc.JobServiceStub(grpc.intercept_channel(self.channel, _Bearer(self.client_token)))
+
+    def restart(self, sig: int = signal.SIGTERM) -> int:
+        """Sends `sig` (SIGTERM, or SIGKILL for a crash), waits for the server to exit, and
+        starts it again on the same data folder, gRPC address and tokens, so running
+        workers can reconnect. Returns the old process's exit code."""
+        self.channel.close()
+        self.proc.send_signal(sig)
+        code = self.proc.wait(30)
+        self._launch(self.addr)
+        return code
 
     def open_channel(self) -> grpc.Channel:
         """A channel with no token (TLS if the server has it)."""
@@ -136,19 +153,28 @@ class Server:
 
 
 class Worker:
-    def __init__(self, server: Server, worker_id: str):
+    def __init__(self, server: Server, worker_id: str, *extra_args: str):
+        """`extra_args` go to stirl-worker as they are (e.g. "--log-level", "debug")."""
         self.worker_id = worker_id
         self.log_path = server.data_dir / f"{worker_id}.log"
+        # Restarts of the same worker id append to one log; this process's part starts here.
+        self.log_offset = self.log_path.stat().st_size if self.log_path.exists() else 0
         self._log = open(self.log_path, "ab")
         env = {**os.environ, "STIRL_WORKER_TOKEN": server.worker_token}
         if server.tls_ca is not None:
             env["STIRL_TLS_CA"] = str(server.tls_ca)
         self.proc = subprocess.Popen(
-            [str(_venv_bin() / "stirl-worker"), "--server", server.addr, "--worker-id", worker_id],
+            [str(_venv_bin() / "stirl-worker"), "--server", server.addr, "--worker-id", worker_id, *extra_args],
             stdout=self._log,
             stderr=subprocess.STDOUT,
             env=env,
         )
+
+    def own_log(self) -> str:
+        """What this process (not an earlier one with the same id) has logged."""
+        with open(self.log_path, "rb") as f:
+            f.seek(self.log_offset)
+            return f.read().decode(errors="replace")
 
     def kill(self) -> None:
         self.proc.send_signal(signal.SIGKILL)

@@ -7,7 +7,7 @@ use super::discriminator::bce_loss;
 use super::nets::{ResNet, RewardNet, OUTPUT_CLAMP};
 use super::wasserstein::{clip_weights, critic_loss, gradient_penalty};
 use crate::jobs::spec::{Algorithm, Constraint, IrlSettings, RewardSource};
-use crate::learn::optim::{OptimConfig, Optimizer, Rule};
+use crate::learn::optim::{copy_named, OptimConfig, Optimizer, Rule};
 use rand::seq::index::sample;
 use rand::Rng;
 use tch::{nn, Device, Kind, Tensor};
@@ -172,6 +172,14 @@ impl IrlTrainer {
         all.extend(self.reward_opt.state().into_iter().map(|(n, t)| (format!("optim.reward.{n}"), t)));
         all.extend(self.critic_opt.state().into_iter().map(|(n, t)| (format!("optim.critic.{n}"), t)));
         all
+    }
+
+    /// Loads what `named_state` saved.
+    pub fn restore(&mut self, saved: &std::collections::HashMap<String, Tensor>) -> Result<(), String> {
+        copy_named(self.reward_vs.variables(), saved, "reward")?;
+        copy_named(self.critic_vs.variables(), saved, "critic")?;
+        self.reward_opt.load_state(saved, "optim.reward")?;
+        self.critic_opt.load_state(saved, "optim.critic")
     }
 
     /// The reward net alone, as a PyTorch `state_dict` (`fc1.weight`, …).

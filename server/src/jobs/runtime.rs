@@ -113,6 +113,8 @@ pub struct JobRuntime {
     pub events: broadcast::Sender<JobEvent>,
     /// Set when a describe task is out, so only one is sent.
     pub describing: Mutex<Option<u64>>,
+    /// The checkpoint folder a restarted job resumes from.
+    pub resume_from: Option<std::path::PathBuf>,
 }
 
 impl JobRuntime {
@@ -136,7 +138,23 @@ impl JobRuntime {
             events: broadcast::channel(256).0,
             describing: Mutex::new(None),
             spec,
+            resume_from: None,
         }
+    }
+
+    /// A job picked up again from a checkpoint: the counters continue from it, so
+    /// the dispatcher grants only the steps still missing.
+    pub fn resumed(id: String, spec: ResolvedSpec, folder: std::path::PathBuf, state: &crate::learn::resume::ResumeState) -> Self {
+        let mut job = Self::new(id, spec);
+        job.counters.received.store(state.steps, Ordering::Relaxed);
+        job.counters.updates.store(state.updates, Ordering::Relaxed);
+        if let Some(irl) = &job.spec.irl {
+            job.counters.cap.store(initial_cap(&job.spec) + state.irl_iteration as u64 * irl.sac_steps_per_iter, Ordering::Relaxed);
+        }
+        let progress = Progress { env_steps: state.steps, updates: state.updates, eval_return: state.last_eval, eval_success_rate: state.last_success_rate, ..lock(&job.progress).clone() };
+        *lock(&job.progress) = progress;
+        job.resume_from = Some(folder);
+        job
     }
 
     pub fn env_info(&self) -> Option<EnvInfo> {

@@ -66,12 +66,7 @@ impl Service {
     pub fn open(config: ServiceConfig) -> Result<Arc<Self>, ServiceError> {
         std::fs::create_dir_all(config.data_dir.join("runs"))?;
         let registry = Registry::open(&config.data_dir.join("registry.sqlite"))?;
-        for job in registry.unfinished_jobs()? {
-            let reason = format!("the server stopped while the job was {}; resuming is not supported yet", job.state.as_str());
-            tracing::warn!(job = %job.id, "{reason}");
-            registry.set_state(&job.id, JobState::Failed, &reason)?;
-        }
-        Ok(Arc::new(Self {
+        let service = Arc::new(Self {
             config,
             registry,
             metrics: ServerMetrics::new(),
@@ -79,7 +74,36 @@ impl Service {
             pool: Mutex::new(WorkerPool::default()),
             wake: Notify::new(),
             learner_threads: Mutex::new(Vec::new()),
-        }))
+        });
+        for row in service.registry.unfinished_jobs()? {
+            if let Err(reason) = service.pick_up(&row) {
+                tracing::warn!(job = %row.id, "cannot pick the job up again: {reason}");
+                service.set_state(&row.id, JobState::Failed, &format!("the server restarted and could not resume the job: {reason}"))?;
+            }
+        }
+        Ok(service)
+    }
+
+    /// Queues a job the server was running (or holding) when it stopped: from its
+    /// newest checkpoint when it has one, else from the start.
+    fn pick_up(&self, row: &JobRow) -> Result<(), String> {
+        let wire: JobSpec = serde_json::from_str(&row.spec_json).map_err(|e| format!("stored spec: {e}"))?;
+        let lookup = |id: &str| self.registry.dataset(id).ok().flatten();
+        let spec = spec::resolve(&wire, Some(&lookup)).map_err(|e| e.to_string())?;
+        let folder = (spec.kind != JobKind::Collect).then(|| crate::learn::resume::latest(&self.run_dir(&row.id))).flatten();
+        let runtime = match folder {
+            Some(folder) => {
+                let state = crate::learn::resume::read_state(&folder)?;
+                tracing::info!(job = %row.id, env_steps = state.steps, "resuming from {}", folder.display());
+                JobRuntime::resumed(row.id.clone(), spec, folder, &state)
+            }
+            None => {
+                tracing::info!(job = %row.id, "restarting from the beginning (no checkpoint yet)");
+                JobRuntime::new(row.id.clone(), spec)
+            }
+        };
+        lock(&self.jobs).insert(row.id.clone(), Arc::new(runtime));
+        Ok(())
     }
 
     pub fn run_dir(&self, id: &str) -> PathBuf {
@@ -239,8 +263,12 @@ impl Service {
         *lock(&job.env) = Some(env.clone());
         let (tx, rx) = std::sync::mpsc::channel();
         *lock(&job.learner) = Some(tx);
-        if let Err(e) = self.set_state(&job.id, JobState::Running, "") {
-            tracing::error!(job = %job.id, "cannot record the running state: {e}");
+        // A resumed job is still `running` in the registry.
+        let recorded = self.registry.job(&job.id).ok().flatten().map(|r| r.state);
+        if recorded != Some(JobState::Running) {
+            if let Err(e) = self.set_state(&job.id, JobState::Running, "") {
+                tracing::error!(job = %job.id, "cannot record the running state: {e}");
+            }
         }
         self.metrics.jobs_running.inc();
         tracing::info!(job = %job.id, obs_dim = env.obs_dim, act_dim = env.act_dim, "learner starting");

@@ -17,16 +17,23 @@ pub fn spawn(service: Arc<Service>, job: Arc<JobRuntime>, env: EnvInfo, rx: Rece
         .name(format!("collect-{}", job.id))
         .spawn(move || {
             let (state, reason) = match run(&service, &job, &env, &rx) {
-                Ok(Some(id)) => {
+                Ok(CollectEnd::Dataset(id)) => {
                     tracing::info!(job = %job.id, dataset = %id, "dataset written");
                     (JobState::Succeeded, format!("wrote dataset {id}"))
                 }
-                Ok(None) => (JobState::Cancelled, "cancelled by request".into()),
+                Ok(CollectEnd::Cancelled) => (JobState::Cancelled, "cancelled by request".into()),
+                Ok(CollectEnd::Interrupted) => return,
                 Err(e) => (JobState::Failed, e),
             };
             service.finish(&job.id, state, &reason);
         })
         .expect("the OS can start a thread")
+}
+
+enum CollectEnd {
+    Dataset(String),
+    Cancelled,
+    Interrupted,
 }
 
 /// The checkpoint folder a collect job rolls out: the named one, or the source job's best.
@@ -50,7 +57,7 @@ fn push_checkpoint(service: &Service, job: &JobRuntime, c: &CollectSettings, sou
     Ok(format!("job {source} checkpoint {folder} ({})", if c.deterministic { "deterministic" } else { "stochastic" }))
 }
 
-fn run(service: &Service, job: &JobRuntime, env: &EnvInfo, rx: &Receiver<LearnerMsg>) -> Result<Option<String>, String> {
+fn run(service: &Service, job: &JobRuntime, env: &EnvInfo, rx: &Receiver<LearnerMsg>) -> Result<CollectEnd, String> {
     let c = job.spec.collect.clone().ok_or("collect settings missing")?;
     let horizon = match (job.spec.horizon, env.max_episode_steps) {
         (0, 0) => return Err(format!("horizon: `{}` has no time limit; set horizon in the spec", job.spec.env)),
@@ -69,8 +76,9 @@ fn run(service: &Service, job: &JobRuntime, env: &EnvInfo, rx: &Receiver<Learner
     while episodes.len() < c.episodes as usize {
         match rx.recv().map_err(|_| "the server dropped the job".to_string())? {
             LearnerMsg::Episode(e) => episodes.push(e),
-            LearnerMsg::Cancel => return Ok(None),
-            LearnerMsg::Shutdown => return Err("interrupted by server shutdown before the dataset was complete".into()),
+            LearnerMsg::Cancel => return Ok(CollectEnd::Cancelled),
+            // Left `running`: the next server start rolls the episodes out again.
+            LearnerMsg::Shutdown => return Ok(CollectEnd::Interrupted),
             LearnerMsg::Batch(_) | LearnerMsg::Eval(_) => {}
         }
     }
@@ -103,5 +111,5 @@ fn run(service: &Service, job: &JobRuntime, env: &EnvInfo, rx: &Receiver<Learner
     };
     dataset::write(&service.config.data_dir.join("datasets"), &meta, &data).map_err(|e| e.to_string())?;
     service.registry.put_dataset(&meta).map_err(|e| e.to_string())?;
-    Ok(Some(id))
+    Ok(CollectEnd::Dataset(id))
 }

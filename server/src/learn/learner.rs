@@ -4,8 +4,9 @@
 
 use super::replay::{ReplayRing, Rows};
 use super::sac::{Losses, Sac, SacConfig};
-use super::weights::to_safetensors;
+use super::weights::{from_safetensors, to_safetensors};
 use crate::irl::frozen::{self, FrozenReward};
+use crate::learn::resume::{self, ResumeState};
 use crate::irl::trainer::{IrlLosses, IrlTrainer};
 use crate::jobs::runtime::{lock, DecodedBatch, EnvInfo, EpisodeData, EvalOutcome, JobRuntime, LearnerMsg, Policy, RolloutKind, RolloutRequest};
 use crate::jobs::service::Service;
@@ -37,7 +38,11 @@ pub fn spawn(service: Arc<Service>, job: Arc<JobRuntime>, env: EnvInfo, rx: Rece
             let (state, reason) = match result {
                 Ok(Ok(Outcome::Succeeded)) => (JobState::Succeeded, String::new()),
                 Ok(Ok(Outcome::Cancelled)) => (JobState::Cancelled, "cancelled by request".to_string()),
-                Ok(Ok(Outcome::Interrupted(step))) => (JobState::Failed, format!("interrupted by server shutdown at env step {step} (checkpoint written)")),
+                Ok(Ok(Outcome::Interrupted(step))) => {
+                    // The job stays running in the registry: the next server start resumes it.
+                    tracing::info!(job = %job.id, "checkpointed at env step {step}; the job resumes when the server starts again");
+                    return;
+                }
                 Ok(Err(e)) => (JobState::Failed, e),
                 Err(panic) => (JobState::Failed, format!("learner crashed: {}", panic_message(&panic))),
             };
@@ -79,6 +84,8 @@ struct Learner<'a> {
     best_eval: Option<((f64, f64), String)>,
     last_eval: Option<f64>,
     last_success_rate: Option<f64>,
+    /// Evaluations out on workers: policy version → (env step, its actor weights).
+    evals_out: std::collections::HashMap<u64, (u64, Option<Arc<Vec<u8>>>)>,
     recent_returns: VecDeque<f64>,
     lags: Vec<u64>,
     last_losses: Losses,
@@ -119,7 +126,12 @@ impl<'a> Learner<'a> {
             target_entropy: spec.sac.target_entropy.unwrap_or(-(env.act_dim as f64)),
         };
         let capacity = spec.sac.buffer_size.min(spec.total_env_steps + spec.rollout.batch_steps as u64) as usize;
-        let log = RunLog::create(&service.run_dir(&job.id)).map_err(|e| format!("cannot create the metric files: {e}"))?;
+        let resume = match &job.resume_from {
+            Some(folder) => Some((folder.clone(), resume::read_state(folder)?)),
+            None => None,
+        };
+        let keep_until = resume.as_ref().map(|(_, s)| s.steps);
+        let log = RunLog::open(&service.run_dir(&job.id), keep_until).map_err(|e| format!("cannot open the metric files: {e}"))?;
         let irl = match &spec.irl {
             Some(settings) => {
                 let expert = expert_states(service, settings, env)?;
@@ -142,7 +154,7 @@ impl<'a> Learner<'a> {
             }
             None => None,
         };
-        Ok(Self {
+        let mut learner = Self {
             service,
             job,
             env: env.clone(),
@@ -160,6 +172,7 @@ impl<'a> Learner<'a> {
             best_eval: None,
             last_eval: None,
             last_success_rate: None,
+            evals_out: Default::default(),
             recent_returns: VecDeque::new(),
             lags: Vec::new(),
             last_losses: Losses::default(),
@@ -167,12 +180,51 @@ impl<'a> Learner<'a> {
             last_publish: Instant::now(),
             irl,
             frozen_reward,
-        })
+        };
+        if let Some((folder, state)) = resume {
+            learner.restore(&folder, state)?;
+        }
+        Ok(learner)
+    }
+
+    /// Picks the job up where `folder` left it (see `resume`).
+    fn restore(&mut self, folder: &std::path::Path, state: ResumeState) -> Result<(), String> {
+        let read = |file: &str| -> Result<std::collections::HashMap<String, Tensor>, String> {
+            let bytes = std::fs::read(folder.join(file)).map_err(|e| format!("{}: {e}", folder.join(file).display()))?;
+            from_safetensors(&bytes).map_err(|e| format!("{}: {e}", folder.join(file).display()))
+        };
+        self.sac.restore(&read("sac.safetensors")?)?;
+        if let Some(irl) = self.irl.as_mut() {
+            irl.trainer.restore(&read("irl.safetensors")?)?;
+            irl.iteration = state.irl_iteration;
+            irl.random_returns = state.random_returns.clone();
+        }
+        let rows = resume::restore_replay(folder, &mut self.ring)?;
+        self.steps = state.steps;
+        self.updates = state.updates;
+        self.version = state.policy_version;
+        self.next_eval_at = state.next_eval_at;
+        self.rollouts_requested = state.rollouts_requested;
+        self.best_eval = state.best_eval;
+        self.last_eval = state.last_eval;
+        self.last_success_rate = state.last_success_rate;
+        self.recent_returns = state.recent_returns.into();
+        // The RNG streams are not saved; they restart from the seed and the step,
+        // so a resumed run is as reproducible as an uninterrupted one.
+        let reseed = self.job.spec.seed ^ state.steps.rotate_left(32);
+        self.rng = rand::rngs::StdRng::seed_from_u64(reseed);
+        tch::manual_seed(reseed as i64);
+        let weights = to_safetensors(&self.sac.actor_state(), None).map_err(|e| e.to_string())?;
+        self.job.policy.send_replace(Policy { version: self.version, weights: Arc::new(weights) });
+        self.job.counters.updates.store(self.updates, Ordering::Relaxed);
+        let name = folder.file_name().and_then(|n| n.to_str()).unwrap_or_default();
+        tracing::info!(job = %self.job.id, env_steps = self.steps, updates = self.updates, replay_rows = rows, "resumed from checkpoint {name}");
+        Ok(())
     }
 
     fn run(&mut self, rx: &Receiver<LearnerMsg>) -> Result<Outcome, String> {
         let limiter = self.job.limiter;
-        if self.irl.is_some() {
+        if self.irl.as_ref().is_some_and(|irl| irl.random_returns.is_empty()) {
             // The uniformly random policy's return, the zero of `normalized_score`.
             self.request_trajectories(0, self.job.spec.eval.episodes, false);
         }
@@ -300,6 +352,9 @@ impl<'a> Learner<'a> {
     }
 
     fn request_eval(&mut self, policy_version: u64) {
+        let policy = self.job.policy.borrow().clone();
+        let weights = (policy.version == policy_version).then_some(policy.weights);
+        self.evals_out.insert(policy_version, (self.steps, weights));
         self.request_rollout(policy_version, self.job.spec.eval.episodes, RolloutKind::Eval);
     }
 
@@ -380,39 +435,64 @@ impl<'a> Learner<'a> {
 
     /// Logs and checkpoints an evaluation; true when it was the final one.
     fn on_eval(&mut self, e: EvalOutcome) -> Result<bool, String> {
+        // Logged at the env step the evaluated policy was taken at, and checkpointed
+        // with that policy: training goes on while the workers evaluate.
+        let (step, evaluated) = self.evals_out.remove(&e.policy_version).unwrap_or((self.steps, None));
         let n = e.returns.len().max(1) as f64;
         let mean = e.returns.iter().sum::<f64>() / n;
         let std = (e.returns.iter().map(|r| (r - mean).powi(2)).sum::<f64>() / n).sqrt();
-        self.log.scalar("eval/return", self.steps, mean).map_err(io)?;
-        self.log.scalar("eval/return_std", self.steps, std).map_err(io)?;
-        self.log.scalar("eval/length", self.steps, e.lengths.iter().map(|&l| l as f64).sum::<f64>() / n).map_err(io)?;
+        self.log.scalar("eval/return", step, mean).map_err(io)?;
+        self.log.scalar("eval/return_std", step, std).map_err(io)?;
+        self.log.scalar("eval/length", step, e.lengths.iter().map(|&l| l as f64).sum::<f64>() / n).map_err(io)?;
         if !e.successes.is_empty() {
             let rate = e.successes.iter().filter(|&&s| s).count() as f64 / e.successes.len() as f64;
-            self.log.scalar("eval/success_rate", self.steps, rate).map_err(io)?;
+            self.log.scalar("eval/success_rate", step, rate).map_err(io)?;
             self.last_success_rate = Some(rate);
         }
         if let (Some(settings), Some(irl)) = (&self.job.spec.irl, &self.irl) {
             let expert = settings.expert_return;
             if expert.is_finite() && expert > 0.0 {
-                self.log.scalar("eval/expert_ratio", self.steps, (mean / expert).min(1.0)).map_err(io)?;
+                self.log.scalar("eval/expert_ratio", step, (mean / expert).min(1.0)).map_err(io)?;
             }
             if !irl.random_returns.is_empty() {
                 let random = irl.random_returns.iter().sum::<f64>() / irl.random_returns.len() as f64;
                 if (expert - random).abs() > 1e-9 {
-                    self.log.scalar("eval/normalized_score", self.steps, (mean - random) / (expert - random)).map_err(io)?;
+                    self.log.scalar("eval/normalized_score", step, (mean - random) / (expert - random)).map_err(io)?;
                 }
             }
         }
-        tracing::info!(job = %self.job.id, env_steps = self.steps, policy = e.policy_version, "eval return {mean:.1} ± {std:.1}");
+        tracing::info!(job = %self.job.id, env_steps = step, policy = e.policy_version, "eval return {mean:.1} ± {std:.1}");
         self.last_eval = Some(mean);
-        self.checkpoint(Some(mean))?;
+        self.checkpoint(Some((mean, evaluated)))?;
         let is_final = self.final_version.is_some_and(|v| e.policy_version >= v);
         self.publish().map_err(io)?;
         Ok(is_final)
     }
 
-    fn checkpoint(&mut self, eval_return: Option<f64>) -> Result<(), String> {
-        let actor = to_safetensors(&self.sac.actor_state(), None).map_err(|e| e.to_string())?;
+    fn resume_state(&self) -> ResumeState {
+        ResumeState {
+            steps: self.steps,
+            updates: self.updates,
+            policy_version: self.version,
+            next_eval_at: self.next_eval_at,
+            rollouts_requested: self.rollouts_requested,
+            best_eval: self.best_eval.clone(),
+            last_eval: self.last_eval,
+            last_success_rate: self.last_success_rate,
+            recent_returns: self.recent_returns.iter().copied().collect(),
+            irl_iteration: self.irl.as_ref().map_or(0, |i| i.iteration),
+            random_returns: self.irl.as_ref().map_or_else(Vec::new, |i| i.random_returns.clone()),
+        }
+    }
+
+    /// Writes a checkpoint of the training state at the current step. With an
+    /// evaluation, `policy.safetensors` is the evaluated policy (what "best" means).
+    fn checkpoint(&mut self, eval: Option<(f64, Option<Arc<Vec<u8>>>)>) -> Result<(), String> {
+        let eval_return = eval.as_ref().map(|(r, _)| *r);
+        let actor = match eval.and_then(|(_, w)| w) {
+            Some(weights) => weights.as_ref().clone(),
+            None => to_safetensors(&self.sac.actor_state(), None).map_err(|e| e.to_string())?,
+        };
         let full = to_safetensors(&self.sac.named_state(), None).map_err(|e| e.to_string())?;
         let manifest = Manifest {
             job_id: self.job.id.clone(),
@@ -427,7 +507,7 @@ impl<'a> Learner<'a> {
             eval_return,
             reward: None,
             files: vec![
-                ("policy.safetensors".into(), "actor state_dict (fc*, mu, log_std)".into()),
+                ("policy.safetensors".into(), "actor state_dict (fc*, mu, log_std); at an evaluation, the evaluated actor".into()),
                 ("sac.safetensors".into(), "actor, qf, qf_target, log_alpha and Adam moments".into()),
             ],
         };
@@ -446,15 +526,18 @@ impl<'a> Learner<'a> {
                 iteration: irl.iteration,
             });
         }
-        let dir = self.service.run_dir(&self.job.id).join("checkpoints");
-        let written = checkpoint::write(&dir, &manifest, &files).map_err(io)?;
-        let folder = written.file_name().and_then(|n| n.to_str()).unwrap_or_default().to_string();
+        let folder = checkpoint::folder_name(self.steps);
         if let Some(r) = eval_return {
             let key = (self.last_success_rate.unwrap_or(0.0), r);
             if self.best_eval.as_ref().is_none_or(|(best, _)| key > *best) {
                 self.best_eval = Some((key, folder.clone()));
             }
         }
+        files.extend(resume::files(&self.resume_state(), &self.ring)?);
+        manifest.files.push((resume::STATE_FILE.into(), "counters and bookkeeping to resume the job".into()));
+        manifest.files.push((resume::REPLAY_FILE.into(), format!("the newest replay rows (up to {}) to resume the job", resume::REPLAY_ROWS)));
+        let dir = self.service.run_dir(&self.job.id).join("checkpoints");
+        checkpoint::write(&dir, &manifest, &files).map_err(io)?;
         for file in files.iter().map(|(f, _)| f.as_str()).chain(["manifest.json"]) {
             let kind = match file {
                 "manifest.json" => "manifest",

@@ -10,6 +10,7 @@ pub mod optim;
 pub mod learner;
 pub mod polyak;
 pub mod replay;
+pub mod resume;
 pub mod sac;
 pub mod twin_q;
 pub mod weights;

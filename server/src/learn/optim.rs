@@ -4,7 +4,7 @@
 //! Written out rather than taken from `tch::nn::Optimizer` so that their state
 //! can be checkpointed by name next to the weights.
 
-use std::collections::BTreeMap;
+use std::collections::{BTreeMap, HashMap};
 use tch::{nn::VarStore, Tensor};
 
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -49,6 +49,22 @@ struct Slot {
     exp_avg: Tensor,
     /// Adam's second moment, RMSProp's square average.
     exp_avg_sq: Tensor,
+}
+
+/// Copies `saved[prefix.name]` into each named tensor in place (they share storage
+/// with the live variables), checking that every one is there with its shape.
+pub fn copy_named(targets: impl IntoIterator<Item = (String, Tensor)>, saved: &HashMap<String, Tensor>, prefix: &str) -> Result<(), String> {
+    tch::no_grad(|| {
+        for (name, mut t) in targets {
+            let key = if prefix.is_empty() { name } else { format!("{prefix}.{name}") };
+            let src = saved.get(&key).ok_or_else(|| format!("checkpoint lacks `{key}`"))?;
+            if src.size() != t.size() {
+                return Err(format!("checkpoint `{key}` has shape {:?}, expected {:?}", src.size(), t.size()));
+            }
+            t.copy_(&src.to_device(t.device()).to_kind(t.kind()));
+        }
+        Ok(())
+    })
 }
 
 pub struct Optimizer {
@@ -119,14 +135,31 @@ impl Optimizer {
         });
     }
 
-    /// The optimiser's state, named `<param>.exp_avg` / `<param>.exp_avg_sq`, for checkpoints.
+    /// The optimiser's state, named `<param>.exp_avg` / `<param>.exp_avg_sq`, plus
+    /// `step` (the count Adam's bias correction needs), for checkpoints.
     pub fn state(&self) -> Vec<(String, Tensor)> {
-        self.slots
+        let mut state: Vec<(String, Tensor)> = self
+            .slots
             .iter()
             .flat_map(|(name, s)| {
                 [(format!("{name}.exp_avg"), s.exp_avg.shallow_clone()), (format!("{name}.exp_avg_sq"), s.exp_avg_sq.shallow_clone())]
             })
-            .collect()
+            .collect();
+        state.push(("step".into(), Tensor::from(self.steps as i64)));
+        state
+    }
+
+    /// Loads what `state` saved under `prefix.` (moments in place, and the step count).
+    pub fn load_state(&mut self, saved: &HashMap<String, Tensor>, prefix: &str) -> Result<(), String> {
+        let moments: Vec<(String, Tensor)> = self
+            .slots
+            .iter()
+            .flat_map(|(name, s)| [(format!("{name}.exp_avg"), s.exp_avg.shallow_clone()), (format!("{name}.exp_avg_sq"), s.exp_avg_sq.shallow_clone())])
+            .collect();
+        copy_named(moments, saved, prefix)?;
+        let step = saved.get(&format!("{prefix}.step")).ok_or_else(|| format!("checkpoint lacks `{prefix}.step`"))?;
+        self.steps = i64::try_from(step).map_err(|e| e.to_string())? as u64;
+        Ok(())
     }
 
     pub fn steps(&self) -> u64 {

@@ -59,6 +59,14 @@ impl ReplayRing {
         self.len
     }
 
+    pub fn obs_dim(&self) -> usize {
+        self.obs_dim
+    }
+
+    pub fn act_dim(&self) -> usize {
+        self.act_dim
+    }
+
     pub fn is_empty(&self) -> bool {
         self.len == 0
     }
@@ -104,6 +112,14 @@ impl ReplayRing {
     pub fn sample(&self, batch: usize, rng: &mut impl Rng) -> Sample {
         self.gather(&self.sample_indices(batch, rng))
     }
+
+    /// The newest `max_rows` rows, oldest first (what a resumed learner pushes back).
+    pub fn newest(&self, max_rows: usize) -> Sample {
+        let n = self.len.min(max_rows);
+        let start = (self.head + self.capacity - n) % self.capacity;
+        let idx: Vec<usize> = (0..n).map(|k| (start + k) % self.capacity).collect();
+        self.gather(&idx)
+    }
 }
 
 #[cfg(test)]
@@ -127,6 +143,17 @@ mod tests {
         assert_eq!(Vec::<f32>::try_from(s.obs.flatten(0, -1)).unwrap(), [3.0, 3.0, 4.0, 4.0, 2.0, 2.0]);
         assert_eq!(Vec::<f32>::try_from(s.next_obs.get(1)).unwrap(), [4.5, 4.5]);
         assert_eq!(Vec::<f32>::try_from(s.actions.flatten(0, -1)).unwrap(), [-3.0, -4.0, -2.0]);
+    }
+
+    #[test]
+    fn newest_rows_come_back_oldest_first_across_the_wrap() {
+        let mut ring = ReplayRing::new(3, 2, 1);
+        for v in 0..5 {
+            push_one(&mut ring, v as f32);
+        }
+        assert_eq!(Vec::<f32>::try_from(&ring.newest(2).rewards).unwrap(), [3.0, 4.0]);
+        assert_eq!(Vec::<f32>::try_from(&ring.newest(10).rewards).unwrap(), [2.0, 3.0, 4.0]);
+        assert_eq!(Vec::<f32>::try_from(ring.newest(10).next_obs.flatten(0, -1)).unwrap(), [2.5, 2.5, 3.5, 3.5, 4.5, 4.5]);
     }
 
     #[test]

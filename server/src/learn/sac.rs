@@ -8,7 +8,8 @@
 //! 4. targets: `Q' ← (1-τ) Q' + τ Q`, matched by variable name.
 
 use super::actor::Actor;
-use super::optim::{OptimConfig, Optimizer};
+use super::optim::{copy_named, OptimConfig, Optimizer};
+use std::collections::HashMap;
 use super::polyak::polyak_update;
 use super::replay::Sample;
 use super::twin_q::TwinQ;
@@ -145,6 +146,20 @@ impl Sac {
             }
         }
         all
+    }
+
+    /// Loads what `named_state` saved: networks, targets, α and optimiser state.
+    pub fn restore(&mut self, saved: &HashMap<String, Tensor>) -> Result<(), String> {
+        for (prefix, vs) in [("actor", &self.actor_vs), ("qf", &self.critic_vs), ("qf_target", &self.target_vs)] {
+            copy_named(vs.variables(), saved, prefix)?;
+        }
+        copy_named([("log_alpha".to_string(), self.log_alpha.shallow_clone())], saved, "")?;
+        self.actor_opt.load_state(saved, "optim.actor")?;
+        self.critic_opt.load_state(saved, "optim.qf")?;
+        if let Some(opt) = self.alpha_opt.as_mut() {
+            opt.load_state(saved, "optim.alpha")?;
+        }
+        Ok(())
     }
 
     /// The actor's variables under their `state_dict` names, sorted.

@@ -12,13 +12,58 @@ pub struct RunLog {
     pending: Vec<MetricPoint>,
 }
 
+#[derive(serde::Deserialize)]
+struct Row {
+    step: u64,
+    tag: String,
+    value: f64,
+    wall_time: f64,
+}
+
+/// Rewrites `metrics.jsonl` with the rows at or before `keep_until` (a line cut
+/// short by a crash is dropped too) and returns them.
+fn truncate(path: &Path, text: &str, keep_until: Option<u64>) -> std::io::Result<Vec<Row>> {
+    let mut kept_text = String::new();
+    let mut kept = Vec::new();
+    for line in text.lines() {
+        let Ok(row) = serde_json::from_str::<Row>(line) else { continue };
+        if keep_until.is_some_and(|s| row.step <= s) {
+            kept_text.push_str(line);
+            kept_text.push('\n');
+            kept.push(row);
+        }
+    }
+    crate::store::atomic::write_atomic(path, kept_text.as_bytes())?;
+    Ok(kept)
+}
+
 fn wall_time() -> f64 {
     std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map(|d| d.as_secs_f64()).unwrap_or(0.0)
 }
 
 impl RunLog {
-    pub fn create(run_dir: &Path) -> std::io::Result<Self> {
-        Ok(Self { jsonl: JsonlWriter::create(&run_dir.join("metrics.jsonl"))?, tb: EventWriter::create(run_dir, wall_time())?, pending: Vec::new() })
+    /// Opens a run's log. A job that starts over after a restart first drops what
+    /// it logged past the point it resumes from (`keep_until`: the checkpoint's env
+    /// step, or `None` to drop everything), so no step is logged twice; the
+    /// TensorBoard file is rebuilt from what `metrics.jsonl` keeps.
+    pub fn open(run_dir: &Path, keep_until: Option<u64>) -> std::io::Result<Self> {
+        let path = run_dir.join("metrics.jsonl");
+        let kept = match std::fs::read_to_string(&path) {
+            Ok(text) => truncate(&path, &text, keep_until)?,
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => Vec::new(),
+            Err(e) => return Err(e),
+        };
+        for entry in std::fs::read_dir(run_dir)? {
+            let p = entry?.path();
+            if p.file_name().and_then(|n| n.to_str()).is_some_and(|n| n.starts_with("events.out.tfevents.")) {
+                std::fs::remove_file(&p)?;
+            }
+        }
+        let mut tb = EventWriter::create(run_dir, wall_time())?;
+        for row in &kept {
+            tb.scalar(&row.tag, row.step, row.value, row.wall_time)?;
+        }
+        Ok(Self { jsonl: JsonlWriter::create(&path)?, tb, pending: Vec::new() })
     }
 
     /// Logs one scalar against env steps. Non-finite values are written as they are
@@ -39,5 +84,48 @@ impl RunLog {
     pub fn flush(&mut self) -> std::io::Result<()> {
         self.jsonl.flush()?;
         self.tb.flush()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn reopening_keeps_rows_up_to_the_resume_step_and_rebuilds_tensorboard() {
+        let dir = tempfile::tempdir().unwrap();
+        {
+            let mut log = RunLog::open(dir.path(), None).unwrap();
+            for step in [100, 200, 300] {
+                log.scalar("eval/return", step, step as f64).unwrap();
+            }
+            log.flush().unwrap();
+        }
+        // A crash can leave half a line behind.
+        let path = dir.path().join("metrics.jsonl");
+        let mut text = std::fs::read_to_string(&path).unwrap();
+        text.push_str("{\"step\":400,\"ta");
+        std::fs::write(&path, text).unwrap();
+
+        let mut log = RunLog::open(dir.path(), Some(200)).unwrap();
+        log.scalar("eval/return", 300, 301.0).unwrap();
+        log.flush().unwrap();
+        let steps: Vec<(u64, f64)> = std::fs::read_to_string(&path)
+            .unwrap()
+            .lines()
+            .map(|l| serde_json::from_str::<Row>(l).map(|r| (r.step, r.value)).unwrap())
+            .collect();
+        assert_eq!(steps, [(100, 100.0), (200, 200.0), (300, 301.0)]);
+        let events: Vec<_> = std::fs::read_dir(dir.path())
+            .unwrap()
+            .filter_map(|e| e.ok().map(|e| e.path()))
+            .filter(|p| p.to_string_lossy().contains("tfevents"))
+            .collect();
+        assert_eq!(events.len(), 1, "one event file after reopening");
+        let tb = crate::metrics::tensorboard::read_scalars(&events[0]).unwrap();
+        assert_eq!(tb.iter().map(|(_, s, v)| (*s, *v)).collect::<Vec<_>>(), [(100, 100.0), (200, 200.0), (300, 301.0)]);
+
+        RunLog::open(dir.path(), None).unwrap();
+        assert_eq!(std::fs::read_to_string(&path).unwrap(), "", "a restart from scratch drops every row");
     }
 }

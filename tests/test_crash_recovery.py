@@ -1,0 +1,106 @@
+"""Crash recovery: the server is SIGKILLed twice during an IRL job on PointMaze and
+restarted on the same data folder; the job resumes from its newest checkpoint each
+time and finishes, with every IRL iteration and evaluation logged exactly once.
+Also: SIGTERM checkpoints a running SAC job and exits within the deadline, and the
+next start resumes it."""
+
+from __future__ import annotations
+
+import json
+import signal
+import time
+from collections import Counter
+
+from conftest import EXAMPLES, cli, connected_workers, get_job, wait_final, wait_for
+
+from stirl_worker.proto.stirl.v1 import jobs_pb2
+
+ITERATIONS = 8
+
+
+def submit(server, path) -> str:
+    out = cli(server, "submit", str(path))
+    assert out.returncode == 0, out.stderr
+    return out.stdout.strip()
+
+
+def rows(server, job_id):
+    path = server.data_dir / "runs" / job_id / "metrics.jsonl"
+    return [json.loads(line) for line in path.read_text().splitlines()] if path.exists() else []
+
+
+def iterations_logged(server, job_id) -> int:
+    return sum(1 for r in rows(server, job_id) if r["tag"] == "irl/iteration")
+
+
+def checkpoints(server, job_id) -> list[str]:
+    folder = server.data_dir / "runs" / job_id / "checkpoints"
+    return sorted(p.name for p in folder.glob("step-*") if (p / "resume.json").exists())
+
+
+def test_an_irl_job_survives_two_server_kills(server, start_worker, tmp_path):
+    start_worker("w0")
+    wait_for(lambda: connected_workers(server) == 1, 60, "the worker to connect")
+    expert_spec = tmp_path / "expert.toml"
+    expert_spec.write_text((EXAMPLES / "sac" / "point_maze_expert.toml").read_text()
+                           .replace("total_env_steps = 30000", "total_env_steps = 3000").replace("every_steps = 5000", "every_steps = 1500"))
+    expert = wait_final(server, submit(server, expert_spec), 300)
+    collect_spec = tmp_path / "collect.toml"
+    collect_spec.write_text((EXAMPLES / "collect" / "point_maze.toml").read_text().replace("EXPERT_JOB_ID", expert.id))
+    dataset = wait_final(server, submit(server, collect_spec), 120).reason.removeprefix("wrote dataset ")
+
+    irl_spec = tmp_path / "irl.toml"
+    irl_spec.write_text((EXAMPLES / "irl" / "point_maze_st_irl.toml").read_text().replace("DATASET_ID", dataset)
+                        .replace("iterations = 30", f"iterations = {ITERATIONS}").replace("disc_iters = 200", "disc_iters = 20"))
+    job_id = submit(server, irl_spec)
+    for kill, after in enumerate((2, 5), start=1):
+        # Kill once a checkpoint past `after` iterations is on disk.
+        wait_for(lambda: iterations_logged(server, job_id) >= after and checkpoints(server, job_id), 300, f"iteration {after}")
+        before = checkpoints(server, job_id)[-1]
+        server.restart(signal.SIGKILL)
+        assert f"resuming from {server.data_dir / 'runs' / job_id / 'checkpoints' / before}" in server.log(), server.log()[-3000:]
+        wait_for(lambda: connected_workers(server) == 1, 60, f"the worker to reconnect after kill {kill}")
+
+    job = wait_final(server, job_id, 600)
+    assert job.state == jobs_pb2.JOB_STATE_SUCCEEDED, job.reason
+    assert job.progress.env_steps == job.progress.total_env_steps
+
+    logged = rows(server, job_id)
+    iterations = [r["value"] for r in logged if r["tag"] == "irl/iteration"]
+    assert iterations == [float(i) for i in range(1, ITERATIONS + 1)], iterations
+    for tag in ("irl/iteration", "eval/return", "irl/wasserstein", "losses/reward"):
+        repeated = [s for s, n in Counter(r["step"] for r in logged if r["tag"] == tag).items() if n > 1]
+        assert not repeated, f"{tag} logged twice at steps {repeated}"
+    # One evaluation per iteration (the last is the final one), none repeated. An
+    # evaluation out on a worker when the server dies is not asked for again, so each
+    # kill may cost one. The normalized score needs R_random from the first start,
+    # so every evaluation after the kills has one too.
+    evals = sum(1 for r in logged if r["tag"] == "eval/return")
+    assert ITERATIONS - 2 <= evals <= ITERATIONS, evals
+    assert sum(1 for r in logged if r["tag"] == "eval/normalized_score") == evals
+    assert len(list((server.data_dir / "runs" / job_id).glob("events.out.tfevents.*"))) == 1
+
+
+def test_sigterm_checkpoints_and_the_next_start_resumes(server, start_worker, tmp_path):
+    start_worker("w0")
+    wait_for(lambda: connected_workers(server) == 1, 60, "the worker to connect")
+    spec = tmp_path / "pendulum.toml"
+    spec.write_text((EXAMPLES / "sac" / "inverted_pendulum.toml").read_text().replace("total_env_steps = 30000", "total_env_steps = 8000"))
+    job_id = submit(server, spec)
+    wait_for(lambda: get_job(server, job_id).progress.env_steps >= 3000, 120, "3000 env steps")
+
+    started = time.monotonic()
+    code = server.restart(signal.SIGTERM)
+    took = time.monotonic() - started
+    assert code == 0
+    assert took < 15, f"SIGTERM took {took:.1f} s (deadline 10 s + start)"
+    saved = checkpoints(server, job_id)[-1]
+    steps_saved = int(saved.removeprefix("step-"))
+    assert steps_saved >= 3000
+    assert f"resuming from {server.data_dir / 'runs' / job_id / 'checkpoints' / saved}" in server.log()
+
+    job = wait_final(server, job_id, 300)
+    assert job.state == jobs_pb2.JOB_STATE_SUCCEEDED, job.reason
+    assert job.progress.env_steps == 8000
+    resumed = json.loads((server.data_dir / "runs" / job_id / "checkpoints" / saved / "resume.json").read_text())
+    assert resumed["steps"] == steps_saved and resumed["updates"] > 0
