@@ -10,8 +10,23 @@ use tokio::sync::{broadcast, mpsc};
 use tokio_stream::wrappers::ReceiverStream;
 use tonic::{Request, Response, Status};
 
-/// Chunk size of `DownloadArtifact`.
+/// Chunk size of `DownloadArtifact` and `DownloadDataset`.
 pub const CHUNK_BYTES: usize = 1 << 20;
+
+/// Files every run folder may hold that the learner writes without registering
+/// them as artifacts: (name, kind). `ListArtifacts` lists them once they exist and
+/// `DownloadArtifact` serves them; the names are fixed, so no request can reach
+/// outside the run folder.
+pub const RUN_FILES: &[(&str, &str)] = &[("metrics.jsonl", "metrics"), ("checkpoints/best.txt", "best")];
+
+/// A file's bytes as a `DownloadArtifact`-style stream of chunks.
+fn chunked(bytes: Vec<u8>) -> Vec<Result<ArtifactChunk, Status>> {
+    let total = bytes.len() as u64;
+    if bytes.is_empty() {
+        return vec![Ok(ArtifactChunk { data: vec![], offset: 0, total_size: 0 })];
+    }
+    bytes.chunks(CHUNK_BYTES).enumerate().map(|(i, c)| Ok(ArtifactChunk { data: c.to_vec(), offset: (i * CHUNK_BYTES) as u64, total_size: total })).collect()
+}
 
 pub struct JobApi {
     pub service: Arc<Service>,
@@ -79,7 +94,17 @@ impl JobService for JobApi {
     }
 
     async fn list_artifacts(&self, req: Request<ListArtifactsRequest>) -> Result<Response<ListArtifactsResponse>, Status> {
-        Ok(Response::new(ListArtifactsResponse { artifacts: self.service.artifacts(&req.into_inner().job_id)? }))
+        let job_id = req.into_inner().job_id;
+        let mut artifacts = self.service.artifacts(&job_id)?;
+        let run_dir = self.service.run_dir(&job_id);
+        for (name, kind) in RUN_FILES {
+            if let Ok(m) = std::fs::metadata(run_dir.join(name)) {
+                if m.is_file() && !artifacts.iter().any(|a| a.name == *name) {
+                    artifacts.push(Artifact { job_id: job_id.clone(), name: name.to_string(), size_bytes: m.len(), kind: kind.to_string() });
+                }
+            }
+        }
+        Ok(Response::new(ListArtifactsResponse { artifacts }))
     }
 
     async fn list_datasets(&self, _req: Request<ListDatasetsRequest>) -> Result<Response<ListDatasetsResponse>, Status> {
@@ -115,15 +140,25 @@ impl JobService for JobApi {
 
     async fn download_artifact(&self, req: Request<DownloadArtifactRequest>) -> Result<Response<Self::DownloadArtifactStream>, Status> {
         let req = req.into_inner();
-        let path = self.service.artifact_path(&req.job_id, &req.name)?;
-        let bytes = tokio::fs::read(&path).await.map_err(|e| Status::not_found(format!("artifact `{}` of job `{}`: {e}", req.name, req.job_id)))?;
-        let total = bytes.len() as u64;
-        let chunks: Vec<Result<ArtifactChunk, Status>> = if bytes.is_empty() {
-            vec![Ok(ArtifactChunk { data: vec![], offset: 0, total_size: 0 })]
+        let path = if RUN_FILES.iter().any(|(name, _)| *name == req.name) {
+            self.service.job(&req.job_id)?;
+            self.service.run_dir(&req.job_id).join(&req.name)
         } else {
-            bytes.chunks(CHUNK_BYTES).enumerate().map(|(i, c)| Ok(ArtifactChunk { data: c.to_vec(), offset: (i * CHUNK_BYTES) as u64, total_size: total })).collect()
+            self.service.artifact_path(&req.job_id, &req.name)?
         };
-        Ok(Response::new(Box::pin(tokio_stream::iter(chunks))))
+        let bytes = tokio::fs::read(&path).await.map_err(|e| Status::not_found(format!("artifact `{}` of job `{}`: {e}", req.name, req.job_id)))?;
+        Ok(Response::new(Box::pin(tokio_stream::iter(chunked(bytes)))))
+    }
+
+    type DownloadDatasetStream = Stream<ArtifactChunk>;
+
+    async fn download_dataset(&self, req: Request<DownloadDatasetRequest>) -> Result<Response<Self::DownloadDatasetStream>, Status> {
+        let id = req.into_inner().id;
+        // Only registered ids resolve, so the path stays inside the datasets folder.
+        let meta = self.service.dataset(&id)?;
+        let path = self.service.config.data_dir.join("datasets").join(format!("{}.npz", meta.id));
+        let bytes = tokio::fs::read(&path).await.map_err(|e| Status::not_found(format!("dataset `{id}`: {e}")))?;
+        Ok(Response::new(Box::pin(tokio_stream::iter(chunked(bytes)))))
     }
 }
 

@@ -369,6 +369,12 @@ class GetDatasetRequest(_message.Message):
     id: str
     def __init__(self, id: _Optional[str] = ...) -> None: ...
 
+class DownloadDatasetRequest(_message.Message):
+    __slots__ = ("id",)
+    ID_FIELD_NUMBER: _ClassVar[int]
+    id: str
+    def __init__(self, id: _Optional[str] = ...) -> None: ...
+
 class ImportDatasetRequest(_message.Message):
     __slots__ = ("env", "file_name", "data")
     ENV_FIELD_NUMBER: _ClassVar[int]

@@ -84,6 +84,11 @@ class JobServiceStub:
                 request_serializer=stirl_dot_v1_dot_jobs__pb2.ImportDatasetRequest.SerializeToString,
                 response_deserializer=stirl_dot_v1_dot_jobs__pb2.Dataset.FromString,
                 _registered_method=True)
+        self.DownloadDataset = channel.unary_stream(
+                '/stirl.v1.JobService/DownloadDataset',
+                request_serializer=stirl_dot_v1_dot_jobs__pb2.DownloadDatasetRequest.SerializeToString,
+                response_deserializer=stirl_dot_v1_dot_jobs__pb2.ArtifactChunk.FromString,
+                _registered_method=True)
 
 
 class JobServiceServicer:
@@ -122,7 +127,9 @@ class JobServiceServicer:
         raise NotImplementedError('Method not implemented!')
 
     def ListArtifacts(self, request, context):
-        """Missing associated documentation comment in .proto file."""
+        """The job's registered artifacts (spec, checkpoints), plus its run files
+        `metrics.jsonl` and `checkpoints/best.txt` once they exist.
+        """
         context.set_code(grpc.StatusCode.UNIMPLEMENTED)
         context.set_details('Method not implemented!')
         raise NotImplementedError('Method not implemented!')
@@ -150,6 +157,14 @@ class JobServiceServicer:
         """Registers user-supplied (N, T, d) expert states as a state-only dataset. The
         server checks d against the env (asking a connected worker), NaN/inf and
         emptiness; nothing is stored when a check fails.
+        """
+        context.set_code(grpc.StatusCode.UNIMPLEMENTED)
+        context.set_details('Method not implemented!')
+        raise NotImplementedError('Method not implemented!')
+
+    def DownloadDataset(self, request, context):
+        """Streams a dataset's `.npz` file (the arrays of ALGORITHMS.md §10) in chunks
+        of at most 1 MiB, as DownloadArtifact does.
         """
         context.set_code(grpc.StatusCode.UNIMPLEMENTED)
         context.set_details('Method not implemented!')
@@ -207,6 +222,11 @@ def add_JobServiceServicer_to_server(servicer, server):
                     servicer.ImportDataset,
                     request_deserializer=stirl_dot_v1_dot_jobs__pb2.ImportDatasetRequest.FromString,
                     response_serializer=stirl_dot_v1_dot_jobs__pb2.Dataset.SerializeToString,
+            ),
+            'DownloadDataset': grpc.unary_stream_rpc_method_handler(
+                    servicer.DownloadDataset,
+                    request_deserializer=stirl_dot_v1_dot_jobs__pb2.DownloadDatasetRequest.FromString,
+                    response_serializer=stirl_dot_v1_dot_jobs__pb2.ArtifactChunk.SerializeToString,
             ),
     }
     generic_handler = grpc.method_handlers_generic_handler(
@@ -479,6 +499,33 @@ class JobService:
             '/stirl.v1.JobService/ImportDataset',
             stirl_dot_v1_dot_jobs__pb2.ImportDatasetRequest.SerializeToString,
             stirl_dot_v1_dot_jobs__pb2.Dataset.FromString,
+            options,
+            channel_credentials,
+            insecure,
+            call_credentials,
+            compression,
+            wait_for_ready,
+            timeout,
+            metadata,
+            _registered_method=True)
+
+    @staticmethod
+    def DownloadDataset(request,
+            target,
+            options=(),
+            channel_credentials=None,
+            call_credentials=None,
+            insecure=False,
+            compression=None,
+            wait_for_ready=None,
+            timeout=None,
+            metadata=None):
+        return grpc.experimental.unary_stream(
+            request,
+            target,
+            '/stirl.v1.JobService/DownloadDataset',
+            stirl_dot_v1_dot_jobs__pb2.DownloadDatasetRequest.SerializeToString,
+            stirl_dot_v1_dot_jobs__pb2.ArtifactChunk.FromString,
             options,
             channel_credentials,
             insecure,
