@@ -1,12 +1,16 @@
 //! The `stirl` client: a small library over the `stirl.v1` job API, used by the CLI.
 #![forbid(unsafe_code)]
 
+pub mod compare;
 pub mod embedded;
+pub mod plot;
 pub mod progress;
+pub mod reward_report;
+pub mod sweep;
 
 use std::path::PathBuf;
 use stirl_proto::v1::job_service_client::JobServiceClient;
-use stirl_proto::v1::{Job, JobSpec};
+use stirl_proto::v1::{ArtifactChunk, DownloadArtifactRequest, DownloadDatasetRequest, Job, JobSpec};
 use stirl_server::api::auth::Secret;
 use tonic::metadata::{Ascii, MetadataValue};
 use tonic::service::interceptor::InterceptedService;
@@ -104,4 +108,29 @@ pub fn status_line(s: &tonic::Status) -> String {
 
 pub fn state_name(job: &Job) -> &'static str {
     stirl_server::api::job_api::state_name(job.state)
+}
+
+/// Maps a gRPC error to one readable line.
+pub fn grpc<T>(r: Result<tonic::Response<T>, tonic::Status>) -> anyhow::Result<T> {
+    r.map(|r| r.into_inner()).map_err(|s| anyhow::anyhow!(status_line(&s)))
+}
+
+/// Gathers a chunked download (`DownloadArtifact`, `DownloadDataset`) into memory.
+async fn gather(mut stream: tonic::Streaming<ArtifactChunk>) -> anyhow::Result<Vec<u8>> {
+    let mut bytes = Vec::new();
+    while let Some(chunk) = stream.message().await.map_err(|s| anyhow::anyhow!(status_line(&s)))? {
+        bytes.extend_from_slice(&chunk.data);
+    }
+    Ok(bytes)
+}
+
+/// The bytes of one artifact of a job (e.g. `metrics.jsonl`, `checkpoints/best.txt`).
+pub async fn download_artifact(client: &mut Client, job: &str, name: &str) -> anyhow::Result<Vec<u8>> {
+    let stream = grpc(client.download_artifact(DownloadArtifactRequest { job_id: job.to_string(), name: name.to_string() }).await)?;
+    gather(stream).await
+}
+
+/// The `.npz` bytes of a dataset.
+pub async fn download_dataset(client: &mut Client, id: &str) -> anyhow::Result<Vec<u8>> {
+    gather(grpc(client.download_dataset(DownloadDatasetRequest { id: id.to_string() }).await)?).await
 }

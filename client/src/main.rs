@@ -6,7 +6,7 @@ use anyhow::Context;
 use clap::{Parser, Subcommand};
 use std::path::PathBuf;
 use std::time::Instant;
-use stirl::{connect, progress, read_spec, state_name, status_line, Connection};
+use stirl::{connect, grpc, progress, read_spec, state_name, Connection};
 use stirl_proto::v1::*;
 
 #[derive(Parser)]
@@ -54,6 +54,46 @@ enum Cmd {
     /// Expert datasets written by collect jobs.
     #[command(subcommand)]
     Datasets(DatasetsCmd),
+    /// Submit one job per point of a grid: `--set critic.clip=10,1 --set critic.optimizer=rmsprop,adam`.
+    Sweep {
+        spec: PathBuf,
+        /// KEY=V1,V2,...: a dotted spec key and its values (TOML scalars, or plain strings).
+        #[arg(long = "set", value_name = "KEY=V1,V2,...", required = true)]
+        set: Vec<String>,
+        /// Follow every job until it ends.
+        #[arg(long)]
+        watch: bool,
+    },
+    /// Table and PNG of one metric across jobs (final, best, W_est, wall-clock).
+    Compare {
+        #[arg(required = true)]
+        jobs: Vec<String>,
+        /// The metric; when no job logged it, eval/return is shown instead.
+        #[arg(long, default_value = "eval/expert_ratio")]
+        tag: String,
+        /// The chart (PNG, 1024x640).
+        #[arg(short, long, default_value = "compare.png")]
+        output: PathBuf,
+    },
+    /// Score an IRL job's learned reward against the true reward (Pearson, Spearman, scatter PNG).
+    RewardReport {
+        job: String,
+        /// The reward's checkpoint folder (default: the job's best).
+        #[arg(long)]
+        checkpoint: Option<String>,
+        /// Episodes each collect job rolls out.
+        #[arg(long, default_value_t = 10)]
+        episodes: u32,
+        /// Roll the final policy out deterministically (default: sampling, as the IRL loop does).
+        #[arg(long)]
+        deterministic: bool,
+        /// Which state each true reward r_t is compared at.
+        #[arg(long, value_enum, default_value = "next")]
+        pairing: stirl::reward_report::Pairing,
+        /// The scatter plot (PNG, 1024x640).
+        #[arg(short, long, default_value = "report.png")]
+        output: PathBuf,
+    },
     /// Download an artifact.
     Download {
         job: String,
@@ -100,11 +140,6 @@ fn main() {
             std::process::exit(1);
         }
     }
-}
-
-/// Maps a gRPC error to one readable line.
-fn grpc<T>(r: Result<tonic::Response<T>, tonic::Status>) -> anyhow::Result<T> {
-    r.map(|r| r.into_inner()).map_err(|s| anyhow::anyhow!(status_line(&s)))
 }
 
 fn exit_code(job: &Job) -> i32 {
@@ -197,14 +232,27 @@ async fn run(cli: Cli) -> anyhow::Result<i32> {
             println!("{} ({} episodes x {} steps of {})", d.id, d.episodes, d.horizon, d.env);
             Ok(0)
         }
+        Cmd::Sweep { spec, set, watch } => {
+            let axes = set.iter().map(|s| stirl::sweep::parse_set(s)).collect::<anyhow::Result<Vec<_>>>()?;
+            let text = std::fs::read_to_string(&spec).with_context(|| format!("cannot read {}", spec.display()))?;
+            // Every point is checked before the server is even contacted.
+            let points = stirl::sweep::build(&spec.display().to_string(), &text, &axes)?;
+            let mut client = connect(&cli.conn).await?;
+            stirl::sweep::submit(&mut client, &points, watch).await
+        }
+        Cmd::Compare { jobs, tag, output } => {
+            let mut client = connect(&cli.conn).await?;
+            stirl::compare::run(&mut client, &jobs, &tag, &output).await
+        }
+        Cmd::RewardReport { job, checkpoint, episodes, deterministic, pairing, output } => {
+            let mut client = connect(&cli.conn).await?;
+            let opt = stirl::reward_report::Options { checkpoint, episodes, deterministic, pairing, output: &output };
+            stirl::reward_report::run(&mut client, &job, opt).await
+        }
         Cmd::Download { job, name, output } => {
             let mut client = connect(&cli.conn).await?;
             let out = output.unwrap_or_else(|| PathBuf::from(name.rsplit('/').next().unwrap_or(&name)));
-            let mut stream = grpc(client.download_artifact(DownloadArtifactRequest { job_id: job, name }).await)?;
-            let mut bytes = Vec::new();
-            while let Some(chunk) = stream.message().await.map_err(|s| anyhow::anyhow!(status_line(&s)))? {
-                bytes.extend_from_slice(&chunk.data);
-            }
+            let bytes = stirl::download_artifact(&mut client, &job, &name).await?;
             stirl_server::store::atomic::write_atomic(&out, &bytes).with_context(|| format!("writing {}", out.display()))?;
             println!("{} ({} bytes)", out.display(), bytes.len());
             Ok(0)
