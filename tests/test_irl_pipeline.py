@@ -20,6 +20,21 @@ def submit(server, path) -> str:
     return out.stdout.strip()
 
 
+def collect_dataset(server, tmp_path, expert_id: str) -> str:
+    """Rolls the expert's best checkpoint out into a 1-trajectory dataset (the collect example); returns its id."""
+    collect_spec = tmp_path / "collect.toml"
+    collect_spec.write_text((EXAMPLES / "collect" / "point_maze.toml").read_text().replace("EXPERT_JOB_ID", expert_id))
+    collected = wait_final(server, submit(server, collect_spec), 120)
+    assert collected.state == jobs_pb2.JOB_STATE_SUCCEEDED, collected.reason
+    return collected.reason.removeprefix("wrote dataset ")
+
+
+def irl_smoke_spec(dataset_id: str) -> str:
+    """The ST-IRL PointMaze example on `dataset_id` at a smoke budget (2 iterations, 20 critic steps)."""
+    base = (EXAMPLES / "irl" / "point_maze_st_irl.toml").read_text().replace("DATASET_ID", dataset_id)
+    return base.replace("iterations = 30", "iterations = 2").replace("disc_iters = 200", "disc_iters = 20")
+
+
 def test_collect_then_every_irl_algorithm_runs(server, start_worker, tmp_path):
     start_worker("w0")
     wait_for(lambda: connected_workers(server) == 1, 60, "the worker to connect")
@@ -30,11 +45,7 @@ def test_collect_then_every_irl_algorithm_runs(server, start_worker, tmp_path):
     expert = wait_final(server, submit(server, expert_spec), 300)
     assert expert.state == jobs_pb2.JOB_STATE_SUCCEEDED, expert.reason
 
-    collect_spec = tmp_path / "collect.toml"
-    collect_spec.write_text((EXAMPLES / "collect" / "point_maze.toml").read_text().replace("EXPERT_JOB_ID", expert.id))
-    collected = wait_final(server, submit(server, collect_spec), 120)
-    assert collected.state == jobs_pb2.JOB_STATE_SUCCEEDED, collected.reason
-    dataset_id = collected.reason.removeprefix("wrote dataset ")
+    dataset_id = collect_dataset(server, tmp_path, expert.id)
     listed = cli(server, "datasets", "show", dataset_id)
     assert listed.returncode == 0 and "1 x 100 steps (obs 4, act 2)" in listed.stdout, listed.stdout + listed.stderr
     import numpy as np
@@ -42,8 +53,7 @@ def test_collect_then_every_irl_algorithm_runs(server, start_worker, tmp_path):
     data = np.load(server.data_dir / "datasets" / f"{dataset_id}.npz")
     assert data["obs"].shape == (1, 101, 4) and data["acts"].shape == (1, 100, 2) and data["lengths"].tolist() == [100]
 
-    base = (EXAMPLES / "irl" / "point_maze_st_irl.toml").read_text().replace("DATASET_ID", dataset_id)
-    base = base.replace("iterations = 30", "iterations = 2").replace("disc_iters = 200", "disc_iters = 20")
+    base = irl_smoke_spec(dataset_id)
     variants = {
         "st-irl": base,
         "st-irl-gp": base.replace('constraint = "weight-clip"', 'constraint = "gradient-penalty"').replace('optimizer = "rmsprop"', 'optimizer = "adam"'),

@@ -1,0 +1,125 @@
+"""The analysis commands through the real server and a real worker on
+stirl/PointMaze-v0: `stirl sweep` (a 2-point grid of tiny SAC jobs, and bad values
+that submit nothing), `stirl compare` on them (table and PNG), then a smoke IRL job
+on a dataset collected from one of them and `stirl reward-report` on it. The
+budgets are smoke budgets: the numbers are checked for shape, not quality."""
+
+from __future__ import annotations
+
+import math
+import struct
+import tomllib
+
+from conftest import EXAMPLES, cli, connected_workers, wait_final, wait_for
+from test_irl_pipeline import collect_dataset, irl_smoke_spec, submit
+
+from stirl_worker.proto.stirl.v1 import jobs_pb2
+
+PNG_SIZE = (1024, 640)
+
+
+def png_size(path) -> tuple[int, int]:
+    try:
+        from PIL import Image
+    except ImportError:
+        data = path.read_bytes()
+        assert data[:8] == b"\x89PNG\r\n\x1a\n" and data[12:16] == b"IHDR"
+        return struct.unpack(">II", data[16:24])
+    with Image.open(path) as im:
+        im.load()  # decodes every pixel, not just the header
+        return im.size
+
+
+def job_count(server) -> int:
+    return len(server.jobs.ListJobs(jobs_pb2.ListJobsRequest()).jobs)
+
+
+def table_rows(stdout: str, ids) -> dict[str, list[str]]:
+    return {line.split()[0]: line.split() for line in stdout.splitlines() if line.split() and line.split()[0] in ids}
+
+
+def test_sweep_compare_and_reward_report(server, start_worker, tmp_path):
+    start_worker("w0")
+    wait_for(lambda: connected_workers(server) == 1, 60, "the worker to connect")
+
+    spec = tmp_path / "tiny.toml"
+    spec.write_text((EXAMPLES / "sac" / "point_maze_expert.toml").read_text()
+                    .replace("total_env_steps = 20000", "total_env_steps = 1500")
+                    .replace("learning_starts = 1000", "learning_starts = 500")
+                    .replace("every_steps = 2000", "every_steps = 500")
+                    .replace("episodes = 10", "episodes = 2"))
+
+    # Bad values and unknown keys are named, and nothing is submitted.
+    for args, message in [
+        (["--set", "sac.lr=0.001,-1"], "--set sac.lr=-1: invalid job spec: sac.lr: must be a positive number, got -1"),
+        (["--set", "sac.lrr=0.1"], "unknown field `lrr`"),
+        (["--set", "sac.lr=0.001", "--set", "critic.clip=1"], "critic: only applies to irl jobs"),
+    ]:
+        out = cli(server, "sweep", str(spec), *args)
+        assert out.returncode == 1 and message in out.stderr, out.stderr
+        assert out.stdout == ""
+    assert job_count(server) == 0
+
+    out = cli(server, "sweep", str(spec), "--set", "sac.lr=0.001,0.002", "--watch", timeout=300)
+    assert out.returncode == 0, out.stdout + out.stderr
+    submitted = [line.split() for line in out.stdout.splitlines() if line.startswith("j-")]
+    assert [(name, setting) for _, name, setting in submitted] == [
+        ("point-maze-expert-lr=0.001", "sac.lr=0.001"), ("point-maze-expert-lr=0.002", "sac.lr=0.002")]
+    ids = [row[0] for row in submitted]
+    for (job_id, name, _), lr in zip(submitted, [0.001, 0.002]):
+        target = tmp_path / f"{job_id}.toml"
+        got = cli(server, "download", job_id, "spec.toml", "--output", str(target))
+        assert got.returncode == 0, got.stderr
+        resolved = tomllib.loads(target.read_text())
+        assert resolved["name"] == name and resolved["sac"]["lr"] == lr and resolved["total_env_steps"] == 1500
+        assert wait_final(server, job_id, 10).state == jobs_pb2.JOB_STATE_SUCCEEDED
+
+    # rl jobs log no expert ratio: compare falls back to eval/return and says so.
+    png = tmp_path / "compare.png"
+    out = cli(server, "compare", *ids, "--output", str(png))
+    assert out.returncode == 0, out.stderr
+    assert "eval/expert_ratio was logged by none of these jobs; showing eval/return" in out.stdout
+    assert "FINAL eval/return" in out.stdout
+    rows = table_rows(out.stdout, ids)
+    assert set(rows) == set(ids)
+    for job_id, name, _ in submitted:
+        row = rows[job_id]
+        assert row[1] == name and row[2] == "succeeded"
+        assert math.isfinite(float(row[3])) and float(row[4]) >= float(row[3])  # best >= final
+        assert row[5] == "-" and float(row[6]) >= 0  # no W_est for SAC; wall-clock seconds
+    assert png_size(png) == PNG_SIZE
+
+    # A smoke IRL job on a dataset from the first sweep job, then its reward report.
+    dataset_id = collect_dataset(server, tmp_path, ids[0])
+    npz = b"".join(c.data for c in server.jobs.DownloadDataset(jobs_pb2.DownloadDatasetRequest(id=dataset_id)))
+    assert npz == (server.data_dir / "datasets" / f"{dataset_id}.npz").read_bytes()
+    irl_spec = tmp_path / "irl.toml"
+    irl_spec.write_text(irl_smoke_spec(dataset_id)
+                        .replace("[sac]\n", "[sac]\nlearning_starts = 200\n")
+                        .replace("[irl]\n", "[irl]\nsac_steps_per_iter = 200\n")
+                        .replace("episodes = 10", "episodes = 2"))
+    irl = wait_final(server, submit(server, irl_spec), 300)
+    assert irl.state == jobs_pb2.JOB_STATE_SUCCEEDED, irl.reason
+
+    # PointMaze's returns are negative, so it logs no expert ratio: name the score to show.
+    out = cli(server, "compare", irl.id, "--tag", "eval/normalized_score", "--output", str(tmp_path / "irl.png"))
+    assert out.returncode == 0 and "FINAL eval/normalized_score" in out.stdout, out.stdout + out.stderr
+    assert math.isfinite(float(table_rows(out.stdout, [irl.id])[irl.id][5])), out.stdout  # W_est
+
+    report = tmp_path / "report.png"
+    before = job_count(server)
+    out = cli(server, "reward-report", irl.id, "--episodes", "2", "--output", str(report), timeout=180)
+    assert out.returncode == 0, out.stdout + out.stderr
+    best = (server.data_dir / "runs" / irl.id / "checkpoints" / "best.txt").read_text().strip()
+    assert f"checkpoint {best} (st-irl" in out.stdout, out.stdout
+    policy = [line.split() for line in out.stdout.splitlines() if line.startswith("final policy")]
+    assert len(policy) == 1, out.stdout
+    _, _, collect_job, dataset, n, pearson, spearman = policy[0]
+    assert int(n) == 2 * 100 and job_count(server) == before + 1
+    assert all(-1.0 <= float(v) <= 1.0 for v in (pearson, spearman)), out.stdout
+    assert png_size(report) == PNG_SIZE
+
+    # An rl job has no learned reward.
+    out = cli(server, "reward-report", ids[0])
+    assert out.returncode == 1 and "reward-report needs an irl job" in out.stderr, out.stderr
+    assert server.alive()
