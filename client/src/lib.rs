@@ -7,6 +7,7 @@ pub mod plot;
 pub mod progress;
 pub mod reward_report;
 pub mod sweep;
+pub mod transfer;
 
 use std::path::PathBuf;
 use stirl_proto::v1::job_service_client::JobServiceClient;

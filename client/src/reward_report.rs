@@ -165,7 +165,7 @@ pub fn collect_spec(job: &Job, label: &str, checkpoint: &str, episodes: u32, det
         name: Some(format!("{}-reward-report-{label}", job.name)),
         env: spec.env.clone(),
         horizon: spec.horizon,
-        collect: Some(CollectSpec { job: Some(job.id.clone()), checkpoint: Some(checkpoint.to_string()), episodes: Some(episodes), deterministic: Some(deterministic) }),
+        collect: Some(CollectSpec { job: Some(job.id.clone()), checkpoint: Some(checkpoint.to_string()), episodes: Some(episodes), deterministic: Some(deterministic), random: None }),
         ..Default::default()
     }
 }

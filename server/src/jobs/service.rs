@@ -86,6 +86,26 @@ impl Service {
         self.config.data_dir.join("runs").join(id)
     }
 
+    /// A checkpoint folder of `job` holding `file`: the named folder, or the job's best.
+    /// Errors start with the spec field they concern (`job: …` or `checkpoint: …`).
+    pub fn checkpoint_dir(&self, job: &str, folder: Option<&str>, file: &str) -> Result<PathBuf, String> {
+        if job.is_empty() || job.contains(['/', '\\']) || job.contains("..") {
+            return Err(format!("job: `{job}` is not a job id"));
+        }
+        let checkpoints = self.run_dir(job).join("checkpoints");
+        let folder = match folder {
+            Some(f) => f.to_string(),
+            None => std::fs::read_to_string(checkpoints.join("best.txt"))
+                .map(|s| s.trim().to_string())
+                .map_err(|_| format!("job: job `{job}` has no evaluated checkpoint yet"))?,
+        };
+        let dir = checkpoints.join(&folder);
+        if folder.contains(['/', '\\']) || folder.contains("..") || !dir.join(file).is_file() {
+            return Err(format!("checkpoint: job `{job}` has no checkpoint `{folder}` with {file}"));
+        }
+        Ok(dir)
+    }
+
     /// Jobs that are queued or running in this process.
     pub fn active_jobs(&self) -> Vec<Arc<JobRuntime>> {
         let mut jobs: Vec<_> = lock(&self.jobs).values().cloned().collect();
@@ -97,13 +117,21 @@ impl Service {
         lock(&self.jobs).get(id).cloned()
     }
 
-    pub fn submit(&self, wire: &JobSpec) -> Result<Job, ServiceError> {
+    /// Validates and queues a job. `target` is the env's description, needed (and
+    /// given by the API) for transfer jobs, whose reward must fit it.
+    pub fn submit(&self, wire: &JobSpec, target: Option<&EnvInfo>) -> Result<Job, ServiceError> {
         let lookup = |id: &str| self.registry.dataset(id).ok().flatten();
         let spec = spec::resolve(wire, Some(&lookup))?;
         self.check_env(&spec.env)?;
-        if let Some(c) = &spec.collect {
-            self.registry.job(&c.job)?.ok_or_else(|| SpecError { field: "collect.job".into(), problem: format!("no job `{}`", c.job) })?;
-            crate::learn::collect::checkpoint_dir(self, c).map_err(|p| SpecError { field: "collect".into(), problem: p })?;
+        if let Some(reference) = &spec.reward_checkpoint {
+            let refuse = |problem| SpecError { field: "reward.checkpoint".into(), problem };
+            let ckpt = crate::irl::frozen::locate(self, reference).map_err(refuse)?;
+            let obs_dim = target.map(|t| t.obs_dim).ok_or_else(|| refuse("the target env's observation width is unknown".into()))?;
+            crate::irl::frozen::check_fits(&ckpt, reference, &spec.env, obs_dim).map_err(refuse)?;
+        }
+        if let Some((c, source)) = spec.collect.as_ref().and_then(|c| c.job.as_ref().map(|j| (c, j))) {
+            self.registry.job(source)?.ok_or_else(|| SpecError { field: "collect.job".into(), problem: format!("no job `{source}`") })?;
+            crate::learn::collect::checkpoint_dir(self, source, c.checkpoint.as_deref()).map_err(|p| SpecError { field: "collect".into(), problem: p })?;
         }
         let id = format!("j-{}", &uuid::Uuid::new_v4().simple().to_string()[..12]);
         let resolved = JobSpec::from(&spec);
@@ -123,6 +151,7 @@ impl Service {
             env_steps: 0,
             updates: 0,
             best_eval: None,
+            progress: None,
         };
         self.registry.insert_job(&row)?;
         self.registry.put_artifact(&ArtifactRow { job_id: id.clone(), name: "spec.toml".into(), kind: "spec".into(), size_bytes: toml.len() as u64 })?;
@@ -162,12 +191,16 @@ impl Service {
         let spec: Option<JobSpec> = serde_json::from_str(&row.spec_json).ok();
         let progress = match self.active_job(&row.id) {
             Some(rt) => lock(&rt.progress).clone(),
-            None => Progress {
-                env_steps: row.env_steps,
-                updates: row.updates,
-                total_env_steps: spec.as_ref().and_then(|s| s.total_env_steps).unwrap_or(row.env_steps),
-                eval_return: row.best_eval,
-                ..Default::default()
+            // Finished (or not yet started) jobs: the last progress published,
+            // with the live rates zeroed.
+            None => match row.progress.clone() {
+                Some(p) => Progress { updates_per_s: 0.0, env_steps_per_s: 0.0, workers: 0, ..p },
+                None => Progress {
+                    env_steps: row.env_steps,
+                    updates: row.updates,
+                    total_env_steps: spec.as_ref().and_then(|s| s.total_env_steps).unwrap_or(row.env_steps),
+                    ..Default::default()
+                },
             },
         };
         Job {
@@ -251,7 +284,7 @@ impl Service {
 
     /// Records progress and sends an event to the job's watchers.
     pub fn publish(&self, job: &JobRuntime, progress: Progress, metrics: Vec<stirl_proto::v1::MetricPoint>, best_eval: Option<f64>) {
-        if let Err(e) = self.registry.set_progress(&job.id, progress.env_steps, progress.updates, best_eval) {
+        if let Err(e) = self.registry.set_progress(&job.id, &progress, best_eval) {
             tracing::warn!(job = %job.id, "cannot record progress: {e}");
         }
         *lock(&job.progress) = progress;
@@ -316,6 +349,7 @@ impl Service {
             source: format!("imported from {file_name}"),
             seed: None,
             state_only: true,
+            success_rate: None,
         };
         dataset::write_states(&dir, &meta, &states).map_err(|e| ServiceError::InvalidDataset(e.to_string()))?;
         self.registry.put_dataset(&meta)?;

@@ -5,6 +5,7 @@
 use super::replay::{ReplayRing, Rows};
 use super::sac::{Losses, Sac, SacConfig};
 use super::weights::to_safetensors;
+use crate::irl::frozen::{self, FrozenReward};
 use crate::irl::trainer::{IrlLosses, IrlTrainer};
 use crate::jobs::runtime::{lock, DecodedBatch, EnvInfo, EpisodeData, EvalOutcome, JobRuntime, LearnerMsg, Policy, RolloutKind, RolloutRequest};
 use crate::jobs::service::Service;
@@ -72,14 +73,20 @@ struct Learner<'a> {
     next_eval_at: u64,
     rollouts_requested: u64,
     final_version: Option<u64>,
-    best_eval: Option<(f64, String)>,
+    /// The best evaluated checkpoint: ((success rate, return), folder). Goal-reaching
+    /// envs rank by success first, so "best" is the checkpoint that reaches the goal
+    /// most often; other envs have no success rate and rank by return.
+    best_eval: Option<((f64, f64), String)>,
     last_eval: Option<f64>,
+    last_success_rate: Option<f64>,
     recent_returns: VecDeque<f64>,
     lags: Vec<u64>,
     last_losses: Losses,
     window: (Instant, u64, u64),
     last_publish: Instant,
     irl: Option<IrlRun>,
+    /// Transfer jobs: the frozen learned reward SAC trains on instead of the env's.
+    frozen_reward: Option<FrozenReward>,
 }
 
 /// The IRL outer loop's state (ALGORITHMS.md §4).
@@ -127,6 +134,14 @@ impl<'a> Learner<'a> {
             }
             None => None,
         };
+        let frozen_reward = match &spec.reward_checkpoint {
+            Some(reference) => {
+                let ckpt = frozen::locate(&service, reference).map_err(|e| format!("reward.checkpoint: {e}"))?;
+                frozen::check_fits(&ckpt, reference, &spec.env, env.obs_dim).map_err(|e| format!("reward.checkpoint: {e}"))?;
+                Some(FrozenReward::load(&ckpt, device)?)
+            }
+            None => None,
+        };
         Ok(Self {
             service,
             job,
@@ -144,12 +159,14 @@ impl<'a> Learner<'a> {
             final_version: None,
             best_eval: None,
             last_eval: None,
+            last_success_rate: None,
             recent_returns: VecDeque::new(),
             lags: Vec::new(),
             last_losses: Losses::default(),
             window: (Instant::now(), 0, 0),
             last_publish: Instant::now(),
             irl,
+            frozen_reward,
         })
     }
 
@@ -231,11 +248,12 @@ impl<'a> Learner<'a> {
             next_obs: batch.next_obs.to_device(self.device),
             terminated: batch.terminated.to_device(self.device),
         };
-        // IRL jobs relabel with the current reward, scoring the state the action
-        // was taken in (f-IRL's `prev_obs` convention); the stored reward is unused.
-        let rewards = match &self.irl {
-            Some(irl) => irl.trainer.relabel(&batch.obs),
-            None => batch.rewards.shallow_clone(),
+        // IRL and transfer jobs relabel with the learned reward, scoring the state the
+        // action was taken in (f-IRL's `prev_obs` convention); the env's reward is unused.
+        let rewards = match (&self.irl, &self.frozen_reward) {
+            (Some(irl), _) => irl.trainer.relabel(&batch.obs),
+            (None, Some(reward)) => reward.score(&batch.obs),
+            (None, None) => batch.rewards.shallow_clone(),
         };
         self.last_losses = self.sac.update(&batch, &rewards);
         self.updates += 1;
@@ -371,6 +389,7 @@ impl<'a> Learner<'a> {
         if !e.successes.is_empty() {
             let rate = e.successes.iter().filter(|&&s| s).count() as f64 / e.successes.len() as f64;
             self.log.scalar("eval/success_rate", self.steps, rate).map_err(io)?;
+            self.last_success_rate = Some(rate);
         }
         if let (Some(settings), Some(irl)) = (&self.job.spec.irl, &self.irl) {
             let expert = settings.expert_return;
@@ -431,8 +450,9 @@ impl<'a> Learner<'a> {
         let written = checkpoint::write(&dir, &manifest, &files).map_err(io)?;
         let folder = written.file_name().and_then(|n| n.to_str()).unwrap_or_default().to_string();
         if let Some(r) = eval_return {
-            if self.best_eval.as_ref().is_none_or(|(best, _)| r > *best) {
-                self.best_eval = Some((r, folder.clone()));
+            let key = (self.last_success_rate.unwrap_or(0.0), r);
+            if self.best_eval.as_ref().is_none_or(|(best, _)| key > *best) {
+                self.best_eval = Some((key, folder.clone()));
             }
         }
         for file in files.iter().map(|(f, _)| f.as_str()).chain(["manifest.json"]) {
@@ -489,11 +509,12 @@ impl<'a> Learner<'a> {
             env_steps_per_s,
             episodic_return: (!self.recent_returns.is_empty()).then(|| self.recent_returns.iter().sum::<f64>() / self.recent_returns.len() as f64),
             eval_return: self.last_eval,
+            eval_success_rate: self.last_success_rate,
             workers,
             policy_version: self.version,
         };
         let metrics = self.log.take_pending();
-        self.service.publish(self.job, progress, metrics, self.best_eval.as_ref().map(|(r, _)| *r));
+        self.service.publish(self.job, progress, metrics, self.best_eval.as_ref().map(|((_, r), _)| *r));
         Ok(())
     }
 }
