@@ -16,6 +16,26 @@ from test_irl_pipeline import collect_dataset, irl_smoke_spec, submit
 from stirl_worker.proto.stirl.v1 import jobs_pb2
 
 PNG_SIZE = (1024, 640)
+# A PointMaze SAC job small enough for a smoke test (the expert example's settings
+# at a 1 500-step budget).
+TINY_SAC = """
+kind = "rl"
+name = "tiny-maze"
+env = "stirl/PointMaze-v0"
+total_env_steps = 1500
+
+[sac]
+hidden = [64, 64]
+lr = 0.001
+learning_starts = 500
+
+[learner]
+threads = 1
+
+[eval]
+every_steps = 500
+episodes = 2
+"""
 
 
 def png_size(path) -> tuple[int, int]:
@@ -43,11 +63,7 @@ def test_sweep_compare_and_reward_report(server, start_worker, tmp_path):
     wait_for(lambda: connected_workers(server) == 1, 60, "the worker to connect")
 
     spec = tmp_path / "tiny.toml"
-    spec.write_text((EXAMPLES / "sac" / "point_maze_expert.toml").read_text()
-                    .replace("total_env_steps = 20000", "total_env_steps = 1500")
-                    .replace("learning_starts = 1000", "learning_starts = 500")
-                    .replace("every_steps = 2000", "every_steps = 500")
-                    .replace("episodes = 10", "episodes = 2"))
+    spec.write_text(TINY_SAC)
 
     # Bad values and unknown keys are named, and nothing is submitted.
     for args, message in [
@@ -64,7 +80,7 @@ def test_sweep_compare_and_reward_report(server, start_worker, tmp_path):
     assert out.returncode == 0, out.stdout + out.stderr
     submitted = [line.split() for line in out.stdout.splitlines() if line.startswith("j-")]
     assert [(name, setting) for _, name, setting in submitted] == [
-        ("point-maze-expert-lr=0.001", "sac.lr=0.001"), ("point-maze-expert-lr=0.002", "sac.lr=0.002")]
+        ("tiny-maze-lr=0.001", "sac.lr=0.001"), ("tiny-maze-lr=0.002", "sac.lr=0.002")]
     ids = [row[0] for row in submitted]
     for (job_id, name, _), lr in zip(submitted, [0.001, 0.002]):
         target = tmp_path / f"{job_id}.toml"
@@ -94,10 +110,10 @@ def test_sweep_compare_and_reward_report(server, start_worker, tmp_path):
     npz = b"".join(c.data for c in server.jobs.DownloadDataset(jobs_pb2.DownloadDatasetRequest(id=dataset_id)))
     assert npz == (server.data_dir / "datasets" / f"{dataset_id}.npz").read_bytes()
     irl_spec = tmp_path / "irl.toml"
-    irl_spec.write_text(irl_smoke_spec(dataset_id)
-                        .replace("[sac]\n", "[sac]\nlearning_starts = 200\n")
-                        .replace("[irl]\n", "[irl]\nsac_steps_per_iter = 200\n")
-                        .replace("episodes = 10", "episodes = 2"))
+    text = (irl_smoke_spec(dataset_id).replace("[sac]\n", "[sac]\nlearning_starts = 200\n")
+            .replace("[irl]\n", "[irl]\nsac_steps_per_iter = 200\n").replace("episodes = 10", "episodes = 2"))
+    assert all(s in text for s in ["learning_starts = 200", "sac_steps_per_iter = 200", "episodes = 2"]), text
+    irl_spec.write_text(text)
     irl = wait_final(server, submit(server, irl_spec), 300)
     assert irl.state == jobs_pb2.JOB_STATE_SUCCEEDED, irl.reason
 
@@ -112,11 +128,16 @@ def test_sweep_compare_and_reward_report(server, start_worker, tmp_path):
     assert out.returncode == 0, out.stdout + out.stderr
     best = (server.data_dir / "runs" / irl.id / "checkpoints" / "best.txt").read_text().strip()
     assert f"checkpoint {best} (st-irl" in out.stdout, out.stdout
-    policy = [line.split() for line in out.stdout.splitlines() if line.startswith("final policy")]
-    assert len(policy) == 1, out.stdout
-    _, _, collect_job, dataset, n, pearson, spearman = policy[0]
-    assert int(n) == 2 * 100 and job_count(server) == before + 1
-    assert all(-1.0 <= float(v) <= 1.0 for v in (pearson, spearman)), out.stdout
+    rows = {" ".join(line.split()[:2]): line.split()[2:] for line in out.stdout.splitlines()
+            if line.startswith(("random policy", "final policy"))}
+    assert set(rows) == {"random policy", "final policy"}, out.stdout
+    assert job_count(server) == before + 2
+    for label, (collect_job, dataset, n, pearson, spearman) in rows.items():
+        assert int(n) == 2 * 100, out.stdout
+        assert all(-1.0 <= float(v) <= 1.0 for v in (pearson, spearman)), out.stdout
+        meta = server.jobs.GetDataset(jobs_pb2.GetDatasetRequest(id=dataset))
+        want_random = label == "random policy"
+        assert (meta.source == "uniformly random actions") if want_random else meta.source.startswith(f"job {irl.id} "), meta.source
     assert png_size(report) == PNG_SIZE
 
     # An rl job has no learned reward.

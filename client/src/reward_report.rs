@@ -1,8 +1,9 @@
 //! `stirl reward-report JOB`: how well an IRL job's learned reward `r_θ` tracks
 //! the env's true per-step reward (ALGORITHMS.md §8, the paper's Fig. 6).
 //!
-//! States with their true rewards come from `collect` jobs this command submits
-//! (the final policy's rollouts); their datasets are downloaded and `r_θ` is
+//! States with their true rewards come from two `collect` jobs this command
+//! submits, one with uniformly random actions and one rolling out the job's final
+//! policy (its newest checkpoint); their datasets are downloaded and `r_θ` is
 //! evaluated here with the server's own reward network code. Pearson and
 //! Spearman correlations per state set, and a scatter PNG.
 
@@ -157,15 +158,36 @@ fn checkpoints_with(artifacts: &[stirl_proto::v1::Artifact], file: &str) -> Vec<
     out
 }
 
-/// A `collect` job rolling `checkpoint` of `job` out for `episodes` fixed-horizon episodes.
-pub fn collect_spec(job: &Job, label: &str, checkpoint: &str, episodes: u32, deterministic: bool) -> JobSpec {
+/// Where a state set comes from.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Source {
+    /// Uniformly random actions (`collect.random = true`).
+    Random,
+    /// A checkpoint folder of the IRL job, rolled out by its policy.
+    Policy { checkpoint: String, deterministic: bool },
+}
+
+/// A `collect` job gathering `episodes` fixed-horizon episodes (the IRL job's
+/// horizon) on the IRL job's env.
+pub fn collect_spec(job: &Job, label: &str, source: &Source, episodes: u32) -> JobSpec {
     let spec = job.spec.clone().unwrap_or_default();
+    let collect = match source {
+        Source::Random => CollectSpec { random: Some(true), episodes: Some(episodes), ..Default::default() },
+        Source::Policy { checkpoint, deterministic } => CollectSpec {
+            job: Some(job.id.clone()),
+            checkpoint: Some(checkpoint.clone()),
+            episodes: Some(episodes),
+            deterministic: Some(*deterministic),
+            random: None,
+        },
+    };
     JobSpec {
         kind: "collect".into(),
         name: Some(format!("{}-reward-report-{label}", job.name)),
         env: spec.env.clone(),
+        seed: spec.seed,
         horizon: spec.horizon,
-        collect: Some(CollectSpec { job: Some(job.id.clone()), checkpoint: Some(checkpoint.to_string()), episodes: Some(episodes), deterministic: Some(deterministic), random: None }),
+        collect: Some(collect),
         ..Default::default()
     }
 }
@@ -201,10 +223,11 @@ pub async fn run(client: &mut Client, job_id: &str, opt: Options<'_>) -> anyhow:
     let (_vs, net) = load_reward(&bytes, manifest.obs_dim as i64, reward.hidden as i64)?;
     let final_policy = checkpoints_with(&artifacts, "policy.safetensors").last().cloned().with_context(|| format!("job {job_id} has no policy checkpoint"))?;
 
-    let sources = [("final policy", "policy", final_policy.clone())];
+    let sources = [("random policy", "random", Source::Random), ("final policy", "policy", Source::Policy { checkpoint: final_policy.clone(), deterministic: opt.deterministic })];
+    // Both collect jobs are submitted before waiting, so they run side by side.
     let mut submitted = Vec::new();
-    for (label, short, ckpt) in &sources {
-        let spec = collect_spec(&job, short, ckpt, opt.episodes, opt.deterministic);
+    for (label, short, source) in &sources {
+        let spec = collect_spec(&job, short, source, opt.episodes);
         let c = grpc(client.submit_job(SubmitJobRequest { spec: Some(spec) }).await)?.job.context("server returned no job")?;
         eprintln!("collect job {} ({label}, {} episodes)", c.id, opt.episodes);
         submitted.push((label.to_string(), c.id));
@@ -305,6 +328,7 @@ mod tests {
             source: "test".into(),
             seed: None,
             state_only: false,
+            success_rate: None,
         };
         let data = stirl_server::store::dataset::Rollouts { obs: d.obs.clone(), acts: Array3::zeros((2, 2, 1)), rews: d.rews.clone(), terminated: Array2::zeros((2, 2)), lengths: d.lengths.clone() };
         stirl_server::store::dataset::write(dir.path(), &meta, &data).unwrap();
@@ -325,6 +349,23 @@ mod tests {
         assert_eq!(score(&loaded, &states, 3).unwrap(), want);
         let err = load_reward(&bytes, 3, 16).err().unwrap().to_string();
         assert!(err.contains("expected [16, 3]") || err.contains("expected [16, 16]") || err.contains("expected [1, 16]") || err.contains("expected [16]"), "{err}");
+    }
+
+    #[test]
+    fn collect_specs_follow_the_irl_job_and_validate() {
+        let irl = "kind = \"irl\"\nname = \"maze\"\nenv = \"stirl/PointMaze-v0\"\ndataset = \"d-1\"\nhorizon = 100\nseed = 4\n";
+        let resolved = stirl_server::jobs::spec::resolve(&stirl_server::jobs::spec::parse_toml(irl).unwrap(), None).unwrap();
+        let job = Job { id: "j-1".into(), name: "maze".into(), spec: Some(JobSpec::from(&resolved)), ..Default::default() };
+        let random = collect_spec(&job, "random", &Source::Random, 3);
+        let policy = collect_spec(&job, "policy", &Source::Policy { checkpoint: "step-0000000100".into(), deterministic: false }, 3);
+        for (spec, name) in [(&random, "maze-reward-report-random"), (&policy, "maze-reward-report-policy")] {
+            let r = stirl_server::jobs::spec::resolve(spec, None).unwrap();
+            assert_eq!((r.name.as_str(), r.env.as_str(), r.horizon, r.seed), (name, "stirl/PointMaze-v0", 100, 4));
+        }
+        let c = policy.collect.unwrap();
+        assert_eq!((c.job.as_deref(), c.checkpoint.as_deref(), c.deterministic, c.random), (Some("j-1"), Some("step-0000000100"), Some(false), None));
+        let c = random.collect.unwrap();
+        assert_eq!((c.job, c.random, c.episodes), (None, Some(true), Some(3)));
     }
 
     #[test]
