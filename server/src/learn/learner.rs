@@ -130,8 +130,8 @@ impl<'a> Learner<'a> {
             Some(folder) => Some((folder.clone(), resume::read_state(folder)?)),
             None => None,
         };
-        let keep_until = resume.as_ref().map(|(_, s)| s.steps);
-        let log = RunLog::open(&service.run_dir(&job.id), keep_until).map_err(|e| format!("cannot open the metric files: {e}"))?;
+        let keep_rows = resume.as_ref().map(|(_, s)| s.metrics_rows);
+        let log = RunLog::open(&service.run_dir(&job.id), keep_rows).map_err(|e| format!("cannot open the metric files: {e}"))?;
         let irl = match &spec.irl {
             Some(settings) => {
                 let expert = expert_states(service, settings, env)?;
@@ -472,6 +472,7 @@ impl<'a> Learner<'a> {
     fn resume_state(&self) -> ResumeState {
         ResumeState {
             steps: self.steps,
+            metrics_rows: self.log.rows(),
             updates: self.updates,
             policy_version: self.version,
             next_eval_at: self.next_eval_at,
@@ -533,6 +534,8 @@ impl<'a> Learner<'a> {
                 self.best_eval = Some((key, folder.clone()));
             }
         }
+        // Flushed first, so the rows `resume.json` counts are all on disk.
+        self.log.flush().map_err(io)?;
         files.extend(resume::files(&self.resume_state(), &self.ring)?);
         manifest.files.push((resume::STATE_FILE.into(), "counters and bookkeeping to resume the job".into()));
         manifest.files.push((resume::REPLAY_FILE.into(), format!("the newest replay rows (up to {}) to resume the job", resume::REPLAY_ROWS)));

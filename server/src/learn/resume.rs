@@ -19,6 +19,8 @@ pub const REPLAY_ROWS: usize = 200_000;
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct ResumeState {
     pub steps: u64,
+    /// Rows of `metrics.jsonl` written (and flushed) when the checkpoint was taken.
+    pub metrics_rows: u64,
     pub updates: u64,
     pub policy_version: u64,
     pub next_eval_at: u64,
@@ -91,6 +93,7 @@ mod tests {
         }
         let state = ResumeState {
             steps: 6,
+            metrics_rows: 12,
             updates: 3,
             policy_version: 2,
             next_eval_at: 10,

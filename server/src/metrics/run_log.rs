@@ -10,6 +10,8 @@ pub struct RunLog {
     jsonl: JsonlWriter,
     tb: EventWriter,
     pending: Vec<MetricPoint>,
+    /// Rows in `metrics.jsonl`, counting this process's.
+    rows: u64,
 }
 
 #[derive(serde::Deserialize)]
@@ -20,18 +22,16 @@ struct Row {
     wall_time: f64,
 }
 
-/// Rewrites `metrics.jsonl` with the rows at or before `keep_until` (a line cut
-/// short by a crash is dropped too) and returns them.
-fn truncate(path: &Path, text: &str, keep_until: Option<u64>) -> std::io::Result<Vec<Row>> {
+/// Rewrites `metrics.jsonl` with its first `keep` rows (a line cut short by a
+/// crash is dropped too) and returns them.
+fn truncate(path: &Path, text: &str, keep: u64) -> std::io::Result<Vec<Row>> {
     let mut kept_text = String::new();
     let mut kept = Vec::new();
-    for line in text.lines() {
-        let Ok(row) = serde_json::from_str::<Row>(line) else { continue };
-        if keep_until.is_some_and(|s| row.step <= s) {
-            kept_text.push_str(line);
-            kept_text.push('\n');
-            kept.push(row);
-        }
+    for line in text.lines().take(keep as usize) {
+        let Ok(row) = serde_json::from_str::<Row>(line) else { break };
+        kept_text.push_str(line);
+        kept_text.push('\n');
+        kept.push(row);
     }
     crate::store::atomic::write_atomic(path, kept_text.as_bytes())?;
     Ok(kept)
@@ -43,13 +43,14 @@ fn wall_time() -> f64 {
 
 impl RunLog {
     /// Opens a run's log. A job that starts over after a restart first drops what
-    /// it logged past the point it resumes from (`keep_until`: the checkpoint's env
-    /// step, or `None` to drop everything), so no step is logged twice; the
-    /// TensorBoard file is rebuilt from what `metrics.jsonl` keeps.
-    pub fn open(run_dir: &Path, keep_until: Option<u64>) -> std::io::Result<Self> {
+    /// it logged after the checkpoint it resumes from (`keep_rows`: the rows written
+    /// by then, or `None` to drop everything), so nothing is logged twice; the
+    /// TensorBoard file is rebuilt from what `metrics.jsonl` keeps. Rows, not env
+    /// steps, mark the point: several things happen at one step in IRL jobs.
+    pub fn open(run_dir: &Path, keep_rows: Option<u64>) -> std::io::Result<Self> {
         let path = run_dir.join("metrics.jsonl");
         let kept = match std::fs::read_to_string(&path) {
-            Ok(text) => truncate(&path, &text, keep_until)?,
+            Ok(text) => truncate(&path, &text, keep_rows.unwrap_or(0))?,
             Err(e) if e.kind() == std::io::ErrorKind::NotFound => Vec::new(),
             Err(e) => return Err(e),
         };
@@ -63,7 +64,7 @@ impl RunLog {
         for row in &kept {
             tb.scalar(&row.tag, row.step, row.value, row.wall_time)?;
         }
-        Ok(Self { jsonl: JsonlWriter::create(&path)?, tb, pending: Vec::new() })
+        Ok(Self { jsonl: JsonlWriter::create(&path)?, tb, pending: Vec::new(), rows: kept.len() as u64 })
     }
 
     /// Logs one scalar against env steps. Non-finite values are written as they are
@@ -73,7 +74,13 @@ impl RunLog {
         self.jsonl.scalar(tag, step, value, now)?;
         self.tb.scalar(tag, step, value, now)?;
         self.pending.push(MetricPoint { tag: tag.to_string(), step, value });
+        self.rows += 1;
         Ok(())
+    }
+
+    /// Rows written so far; after `flush`, all of them are on disk.
+    pub fn rows(&self) -> u64 {
+        self.rows
     }
 
     /// Points logged since the last call, for watchers.
@@ -92,7 +99,7 @@ mod tests {
     use super::*;
 
     #[test]
-    fn reopening_keeps_rows_up_to_the_resume_step_and_rebuilds_tensorboard() {
+    fn reopening_keeps_the_rows_written_before_the_checkpoint_and_rebuilds_tensorboard() {
         let dir = tempfile::tempdir().unwrap();
         {
             let mut log = RunLog::open(dir.path(), None).unwrap();
@@ -107,7 +114,7 @@ mod tests {
         text.push_str("{\"step\":400,\"ta");
         std::fs::write(&path, text).unwrap();
 
-        let mut log = RunLog::open(dir.path(), Some(200)).unwrap();
+        let mut log = RunLog::open(dir.path(), Some(2)).unwrap();
         log.scalar("eval/return", 300, 301.0).unwrap();
         log.flush().unwrap();
         let steps: Vec<(u64, f64)> = std::fs::read_to_string(&path)
