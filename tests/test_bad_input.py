@@ -109,7 +109,8 @@ def test_bad_batches_are_refused_and_the_job_goes_on(server, start_worker, tmp_p
         rejected = rogue.expect("rejected")
         assert rejected.reason == "batch observation width 5 does not match the env's obs_dim 4"
 
-        rogue.send_batch(assign, seq=0, obs_dim=4, obs_fill=float("nan"))
+        # A refused batch still uses up its sequence number.
+        rogue.send_batch(assign, seq=1, obs_dim=4, obs_fill=float("nan"))
         rejected = rogue.expect("rejected")
         assert rejected.reason == "batch field `obs` holds a non-finite value (NaN or inf) in transition 0"
 
@@ -118,7 +119,7 @@ def test_bad_batches_are_refused_and_the_job_goes_on(server, start_worker, tmp_p
         rogue.close()
         start_worker("w0")
         job = wait_for(lambda: (j := get_job(server, job_id)).state == jobs_pb2.JOB_STATE_SUCCEEDED and j, 300, "the job to finish")
-        assert job.progress.env_steps >= 3000
+        assert job.progress.env_steps == 3000
         assert "refused worker message" in server.log()
         assert server.alive()
     finally:

@@ -85,13 +85,30 @@ def test_collect_then_every_irl_algorithm_runs(server, start_worker, tmp_path):
         reward = load_file(str(run_dir / "checkpoints" / best / "reward.safetensors"))
         assert reward["fc1.weight"].shape == (64, 4) and reward["fc3.weight"].shape == (1, 64)
 
+    # The replay-based baselines (§5), from their examples at a smoke budget.
+    for algorithm in ("gail", "f_max_rkl"):
+        spec = tmp_path / f"{algorithm}.toml"
+        spec.write_text((EXAMPLES / "irl" / f"point_maze_{algorithm}.toml").read_text().replace("DATASET_ID", dataset_id)
+                        .replace("total_env_steps = 30000", "total_env_steps = 2500").replace("every_steps = 5000", "every_steps = 1000")
+                        .replace("[sac]\n", "[sac]\nlearning_starts = 1000\n"))
+        job = wait_final(server, submit(server, spec), 300)
+        assert job.state == jobs_pb2.JOB_STATE_SUCCEEDED, f"{algorithm}: {job.reason}"
+        assert job.progress.env_steps == 2500
+        run_dir = server.data_dir / "runs" / job.id
+        rows = [json.loads(line) for line in (run_dir / "metrics.jsonl").read_text().splitlines()]
+        disc = [r["value"] for r in rows if r["tag"] == "losses/discriminator"]
+        assert disc and all(math.isfinite(v) for v in disc), algorithm
+        assert {"eval/return", "eval/normalized_score", "eval/success_rate"} <= {r["tag"] for r in rows}
+        best = (run_dir / "checkpoints" / "best.txt").read_text().strip()
+        assert (run_dir / "checkpoints" / best / "disc.safetensors").exists()
+
     check_transfer(server, tmp_path, irl_jobs["st-irl"], expert.id)
 
     # Bad input: named field, nothing stored.
     before = len(server.jobs.ListJobs(jobs_pb2.ListJobsRequest()).jobs)
     for edit, message in [
         (("expert_trajs = 1", "expert_trajs = 5"), f"expert_trajs: 5 is more than the 1 trajectories in dataset `{dataset_id}`"),
-        (('algorithm = "st-irl"', 'algorithm = "dqn-irl"'), "algorithm: unknown algorithm `dqn-irl`; expected one of: st-irl, maxent-irl, f-irl"),
+        (('algorithm = "st-irl"', 'algorithm = "dqn-irl"'), "algorithm: unknown algorithm `dqn-irl`; expected one of: st-irl, maxent-irl, f-irl, f-max-rkl, gail"),
         (("clip = 1.0", "clip = 0.0"), "critic.clip: must be a positive number, got 0"),
         ((f'dataset = "{dataset_id}"', 'dataset = "d-missing"'), "dataset: no dataset `d-missing`"),
     ]:

@@ -27,6 +27,8 @@ pub enum BatchError {
     ActionRange { value: f32, row: usize },
     #[error("batch episode_lengths has {lengths} entries but episode_returns has {returns}")]
     Episodes { returns: usize, lengths: usize },
+    #[error("batch ends {episodes} episodes in only {n} transitions")]
+    TooManyEpisodes { episodes: usize, n: u32 },
     #[error("trajectory has {got} steps, expected the horizon {want}")]
     Horizon { got: u32, want: u32 },
 }
@@ -70,6 +72,9 @@ pub fn decode(b: &TransitionBatch, env: &EnvInfo) -> Result<DecodedBatch, BatchE
     }
     if b.episode_returns.len() != b.episode_lengths.len() {
         return Err(BatchError::Episodes { returns: b.episode_returns.len(), lengths: b.episode_lengths.len() });
+    }
+    if b.episode_returns.len() > n as usize {
+        return Err(BatchError::TooManyEpisodes { episodes: b.episode_returns.len(), n });
     }
     if let Some(i) = b.episode_returns.iter().position(|r| !r.is_finite()) {
         return Err(BatchError::NonFinite { field: "episode_returns", row: i });

@@ -150,7 +150,9 @@ fn on_batch(service: &Arc<Service>, session: u64, b: TransitionBatch) {
     let Some(env) = job.env_info() else {
         return reject(service, session, b.task_id, format!("job `{}` has not started learning", b.job_id));
     };
-    let decoded = batch::decode(&b, &env);
+    let size = prost::Message::encoded_len(&b);
+    let limit = service.config.max_message_bytes;
+    let decoded = batch::decode(&b, &env).map_err(|e| e.to_string());
     let accepted = {
         let mut pool = lock(&service.pool);
         let Some(w) = pool.workers.get_mut(&session) else { return };
@@ -160,15 +162,16 @@ fn on_batch(service: &Arc<Service>, session: u64, b: TransitionBatch) {
         };
         let claimed = (b.n as u64).clamp(1, task.batch_steps).min(task.outstanding);
         let result = match decoded {
+            _ if size > limit => Err(format!("batch of {size} bytes is over the {limit}-byte limit the server announced; split it")),
             _ if b.seq != task.next_seq => Err(format!("batch seq {} is not the expected {} (duplicate or out of order)", b.seq, task.next_seq)),
             _ if b.n as u64 > task.outstanding => Err(format!("batch has {} transitions but only {} were granted", b.n, task.outstanding)),
-            Err(e) => Err(e.to_string()),
-            Ok(d) => Ok(d),
+            r => r,
         };
-        // A refused batch still used up its credit, so the worker is not left waiting.
+        // A refused batch still used up its credit, so the worker is not left waiting,
+        // and its sequence number, which the worker has moved past.
         task.outstanding -= claimed;
         job.counters.in_flight.fetch_sub(claimed, Ordering::Relaxed);
-        if result.is_ok() {
+        if b.seq == task.next_seq {
             task.next_seq += 1;
         }
         result

@@ -1,6 +1,7 @@
 //! IRL: the learned state-only reward, the Wasserstein critic and the
 //! discriminators, and their losses (ALGORITHMS.md §4–§6).
 
+pub mod adversarial;
 pub mod covariance;
 pub mod discriminator;
 pub mod frozen;

@@ -60,6 +60,26 @@ impl ResNet {
     }
 }
 
+/// The state-only discriminator of f-MAX-RKL and GAIL (ALGORITHMS.md §5): an MLP
+/// of `blocks` tanh layers of width `w`, then `Linear(w,1)`, clamped to ±10.
+pub struct TanhMlp {
+    layers: Vec<nn::Linear>,
+    output: nn::Linear,
+}
+
+impl TanhMlp {
+    pub fn new(root: &nn::Path, obs_dim: i64, width: i64, blocks: usize) -> Self {
+        let layers = (0..blocks.max(1)).map(|i| linear(root / "layers" / i, if i == 0 { obs_dim } else { width }, width)).collect();
+        Self { layers, output: linear(root / "output", width, 1) }
+    }
+
+    /// Logits of `[.., d]` states, shape `[..]`.
+    pub fn forward(&self, obs: &Tensor) -> Tensor {
+        let x = self.layers.iter().fold(obs.shallow_clone(), |x, l| x.apply(l).tanh());
+        x.apply(&self.output).squeeze_dim(-1).clamp(-OUTPUT_CLAMP, OUTPUT_CLAMP)
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -84,6 +104,22 @@ mod tests {
         // s = (3, 1): h2 = relu((3-1, 2-1)) = (2, 1); r = 2 + 1 + 0.5 = 3.5. s = (100, 0): clamps to 10.
         let out = r.forward(&Tensor::from_slice(&[3.0f32, 1.0, 100.0, 0.0]).view([2, 2]));
         assert_eq!(Vec::<f32>::try_from(&out).unwrap(), [3.5, 10.0]);
+    }
+
+    #[test]
+    fn tanh_mlp_matches_a_hand_computed_value() {
+        let vs = nn::VarStore::new(Device::Cpu);
+        let net = TanhMlp::new(&vs.root(), 1, 1, 2);
+        set(&vs, "layers.0.weight", &[2.0], &[1, 1]);
+        set(&vs, "layers.0.bias", &[0.0], &[1]);
+        set(&vs, "layers.1.weight", &[1.0], &[1, 1]);
+        set(&vs, "layers.1.bias", &[0.5], &[1]);
+        set(&vs, "output.weight", &[3.0], &[1, 1]);
+        set(&vs, "output.bias", &[-1.0], &[1]);
+        // s = 0.25: h1 = tanh 0.5, h2 = tanh(h1 + 0.5), out = 3 h2 - 1.
+        let got = f64::try_from(net.forward(&Tensor::from_slice(&[0.25f32]).view([1, 1])).squeeze()).unwrap();
+        let want = 3.0 * (0.5f64.tanh() + 0.5).tanh() - 1.0;
+        assert!((got - want).abs() < 1e-5, "{got} vs {want}");
     }
 
     #[test]

@@ -148,7 +148,7 @@ impl JobRuntime {
         let mut job = Self::new(id, spec);
         job.counters.received.store(state.steps, Ordering::Relaxed);
         job.counters.updates.store(state.updates, Ordering::Relaxed);
-        if let Some(irl) = &job.spec.irl {
+        if let Some(irl) = job.spec.irl.as_ref().filter(|i| !i.algorithm.is_adversarial()) {
             job.counters.cap.store(initial_cap(&job.spec) + state.irl_iteration as u64 * irl.sac_steps_per_iter, Ordering::Relaxed);
         }
         let progress = Progress { env_steps: state.steps, updates: state.updates, eval_return: state.last_eval, eval_success_rate: state.last_success_rate, ..lock(&job.progress).clone() };
@@ -182,9 +182,9 @@ impl JobRuntime {
     }
 }
 
-/// The first iteration's end for irl jobs; the whole budget otherwise.
+/// The first iteration's end for looped irl jobs; the whole budget otherwise.
 fn initial_cap(spec: &ResolvedSpec) -> u64 {
-    match &spec.irl {
+    match spec.irl.as_ref().filter(|i| !i.algorithm.is_adversarial()) {
         Some(irl) => spec.sac.learning_starts + irl.sac_steps_per_iter,
         None => spec.total_env_steps,
     }

@@ -43,6 +43,17 @@ pub enum Algorithm {
     StIrl,
     MaxEntIrl,
     FIrl,
+    /// Replay-based adversarial baselines (ALGORITHMS.md §5): no outer loop.
+    FMaxRkl,
+    Gail,
+}
+
+impl Algorithm {
+    /// f-MAX-RKL and GAIL train a discriminator on replay states beside SAC,
+    /// instead of the iterations of §4.
+    pub fn is_adversarial(self) -> bool {
+        matches!(self, Self::FMaxRkl | Self::Gail)
+    }
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
@@ -81,6 +92,9 @@ pub struct IrlSettings {
     pub reward_source: RewardSource,
     pub critic: CriticSettings,
     pub reward_hidden: u32,
+    /// f-max-rkl and gail only.
+    pub reward_scale: f64,
+    pub normalize_obs: bool,
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize)]
@@ -158,7 +172,7 @@ fn bad(field: &str, problem: impl Into<String>) -> SpecError {
 }
 
 pub const JOB_KINDS: &[&str] = &["rl", "collect", "irl"];
-pub const ALGORITHMS: &[&str] = &["st-irl", "maxent-irl", "f-irl"];
+pub const ALGORITHMS: &[&str] = &["st-irl", "maxent-irl", "f-irl", "f-max-rkl", "gail"];
 
 /// Looks a dataset up by id; `resolve` uses it to check `irl` jobs against their data.
 pub type DatasetLookup<'a> = &'a dyn Fn(&str) -> Option<DatasetMeta>;
@@ -179,6 +193,7 @@ pub fn resolve(spec: &JobSpec, datasets: Option<DatasetLookup>) -> Result<Resolv
         return Err(bad("env", "missing: name a Gymnasium env id such as \"Hopper-v5\""));
     }
     let for_irl = kind == JobKind::Irl;
+    let adversarial = kind == JobKind::Irl && matches!(spec.algorithm.as_deref(), Some("f-max-rkl" | "gail"));
     let sac = spec.sac.clone().unwrap_or_default();
     let rollout = spec.rollout.clone().unwrap_or_default();
     let eval = spec.eval.clone().unwrap_or_default();
@@ -200,6 +215,7 @@ pub fn resolve(spec: &JobSpec, datasets: Option<DatasetLookup>) -> Result<Resolv
     };
     let irl = irl.map(|i| i.settings(horizon));
     let total_env_steps = match (&irl, spec.total_env_steps) {
+        (Some(i), _) if i.algorithm.is_adversarial() => positive("total_env_steps", spec.total_env_steps.unwrap_or(1_000_000))?,
         (Some(_), Some(_)) => return Err(bad("total_env_steps", "irl jobs derive it from irl.iterations × irl.sac_steps_per_iter; leave it unset")),
         (Some(i), None) => sac.learning_starts.unwrap_or(1_000) + i.iterations as u64 * i.sac_steps_per_iter,
         (None, t) => positive("total_env_steps", t.unwrap_or(1_000_000))?,
@@ -227,7 +243,7 @@ pub fn resolve(spec: &JobSpec, datasets: Option<DatasetLookup>) -> Result<Resolv
         env: spec.env.clone(),
         seed: spec.seed.unwrap_or(0),
         total_env_steps,
-        sac: resolve_sac(&sac, for_irl)?,
+        sac: resolve_sac(&sac, for_irl, adversarial)?,
         rollout: resolve_rollout(&rollout)?,
         eval: EvalSettings {
             every_steps: positive("eval.every_steps", eval.every_steps.unwrap_or(10_000))?,
@@ -284,6 +300,8 @@ fn resolve_irl(spec: &JobSpec, datasets: Option<DatasetLookup>) -> Result<IrlDra
         Some("st-irl") | None => Algorithm::StIrl,
         Some("maxent-irl") => Algorithm::MaxEntIrl,
         Some("f-irl") => Algorithm::FIrl,
+        Some("f-max-rkl") => Algorithm::FMaxRkl,
+        Some("gail") => Algorithm::Gail,
         Some(other) => return Err(bad("algorithm", format!("unknown algorithm `{other}`; expected one of: {}", ALGORITHMS.join(", ")))),
     };
     let dataset = spec.dataset.clone().ok_or_else(|| bad("dataset", "missing: name an expert dataset id (see `stirl datasets list`)"))?;
@@ -324,9 +342,33 @@ fn resolve_irl(spec: &JobSpec, datasets: Option<DatasetLookup>) -> Result<IrlDra
         Some("critic") if algorithm == Algorithm::StIrl => RewardSource::Critic,
         Some(other) => return Err(bad("irl.reward_source", format!("`{other}` is not valid here; expected reward (or critic with st-irl)"))),
     };
-    // Per-algorithm critic defaults (ALGORITHMS.md §4.1, §4.3).
+    // Per-algorithm critic defaults (ALGORITHMS.md §4.1, §4.3, §5).
     let wgan = algorithm == Algorithm::StIrl && constraint == Constraint::WeightClip;
-    let (opt, lr, wd) = if wgan { ("rmsprop", 5e-5, 0.0) } else { ("adam", 3e-4, 1e-4) };
+    let adversarial = algorithm.is_adversarial();
+    let (opt, lr, wd) = match (wgan, adversarial) {
+        (true, _) => ("rmsprop", 5e-5, 0.0),
+        (_, true) => ("adam", 3e-4, 0.0),
+        _ => ("adam", 3e-4, 1e-4),
+    };
+    if adversarial {
+        let loop_keys = [
+            ("irl.iterations", i.iterations.is_some()),
+            ("irl.sac_steps_per_iter", i.sac_steps_per_iter.is_some()),
+            ("irl.agent_trajs_per_iter", i.agent_trajs_per_iter.is_some()),
+            ("irl.disc_iters", i.disc_iters.is_some()),
+            ("irl.reward_steps_per_iter", i.reward_steps_per_iter.is_some()),
+            ("irl.reward_lr", i.reward_lr.is_some()),
+            ("irl.eval_every", i.eval_every.is_some()),
+            ("irl.constraint", i.constraint.is_some()),
+        ];
+        if let Some((key, _)) = loop_keys.iter().find(|(_, set)| *set) {
+            return Err(bad(key, format!("does not apply to {} (replay-based: set total_env_steps and eval.every_steps)", spec.algorithm.as_deref().unwrap_or_default())));
+        }
+    } else if i.reward_scale.is_some() || i.normalize_obs.is_some() {
+        let key = if i.reward_scale.is_some() { "irl.reward_scale" } else { "irl.normalize_obs" };
+        return Err(bad(key, "only applies to algorithm = \"f-max-rkl\" or \"gail\""));
+    }
+    let half_cheetah = spec.env.starts_with("HalfCheetah");
     let optimizer = c.optimizer.clone().unwrap_or_else(|| opt.to_string());
     if !["rmsprop", "adam", "sgd"].contains(&optimizer.as_str()) {
         return Err(bad("critic.optimizer", format!("unknown optimizer `{optimizer}`; expected rmsprop, adam or sgd")));
@@ -336,8 +378,8 @@ fn resolve_irl(spec: &JobSpec, datasets: Option<DatasetLookup>) -> Result<IrlDra
         lr: positive_real("critic.lr", c.lr.unwrap_or(lr))?,
         weight_decay: non_negative("critic.weight_decay", c.weight_decay.unwrap_or(wd))?,
         clip: positive_real("critic.clip", c.clip.unwrap_or(1.0))?,
-        lambda: non_negative("critic.lambda", c.lambda.unwrap_or(0.5))?,
-        blocks: positive("critic.blocks", c.blocks.unwrap_or(3) as u64)? as u32,
+        lambda: non_negative("critic.lambda", c.lambda.unwrap_or(if adversarial { 4.0 } else { 0.5 }))?,
+        blocks: positive("critic.blocks", c.blocks.unwrap_or(if adversarial { 2 } else { 3 }) as u64)? as u32,
         hidden: positive("critic.hidden", c.hidden.unwrap_or(128) as u64)? as u32,
     };
     let settings = IrlSettings {
@@ -349,7 +391,7 @@ fn resolve_irl(spec: &JobSpec, datasets: Option<DatasetLookup>) -> Result<IrlDra
         sac_steps_per_iter: positive("irl.sac_steps_per_iter", i.sac_steps_per_iter.unwrap_or(1))?,
         agent_trajs_per_iter: positive("irl.agent_trajs_per_iter", i.agent_trajs_per_iter.unwrap_or(10) as u64)? as u32,
         disc_iters: positive("irl.disc_iters", i.disc_iters.unwrap_or(1_200) as u64)? as u32,
-        disc_batch: positive("irl.disc_batch", i.disc_batch.unwrap_or(800) as u64)? as u32,
+        disc_batch: positive("irl.disc_batch", i.disc_batch.unwrap_or(if adversarial { 256 } else { 800 }) as u64)? as u32,
         reward_steps_per_iter: positive("irl.reward_steps_per_iter", i.reward_steps_per_iter.unwrap_or(1) as u64)? as u32,
         reward_lr: positive_real("irl.reward_lr", i.reward_lr.unwrap_or(1e-4))?,
         reward_weight_decay: non_negative("irl.reward_weight_decay", i.reward_weight_decay.unwrap_or(1e-3))?,
@@ -361,6 +403,8 @@ fn resolve_irl(spec: &JobSpec, datasets: Option<DatasetLookup>) -> Result<IrlDra
         reward_source,
         critic,
         reward_hidden: positive("reward.hidden", spec.reward.as_ref().and_then(|r| r.hidden).unwrap_or(64) as u64)? as u32,
+        reward_scale: positive_real("irl.reward_scale", i.reward_scale.unwrap_or(if half_cheetah { 2.0 } else { 0.2 }))?,
+        normalize_obs: i.normalize_obs.unwrap_or(!half_cheetah),
     };
     Ok(IrlDraft { settings, horizon_from_dataset, sac_steps_set: i.sac_steps_per_iter.is_some() })
 }
@@ -384,13 +428,15 @@ fn resolve_collect(c: Option<&CollectSpec>) -> Result<CollectSettings, SpecError
     })
 }
 
-/// SB3 defaults for forward RL; f-IRL's inside IRL jobs (ALGORITHMS.md §2).
-fn resolve_sac(s: &SacSpec, for_irl: bool) -> Result<SacSettings, SpecError> {
+/// SB3 defaults for forward RL; f-IRL's inside IRL jobs (ALGORITHMS.md §2), with
+/// the adversarial baselines' schedule (§5): 5 000 steps first, then 100 updates at
+/// batch 256 per 1 000 env steps.
+fn resolve_sac(s: &SacSpec, for_irl: bool, adversarial: bool) -> Result<SacSettings, SpecError> {
     let hidden = if s.hidden.is_empty() { vec![256, 256] } else { s.hidden.clone() };
     if let Some(w) = hidden.iter().find(|&&w| w == 0 || w > 4096) {
         return Err(bad("sac.hidden", format!("layer width {w} is outside 1..=4096")));
     }
-    let batch_size = positive("sac.batch_size", s.batch_size.unwrap_or(if for_irl { 100 } else { 256 }) as u64)? as u32;
+    let batch_size = positive("sac.batch_size", s.batch_size.unwrap_or(if for_irl && !adversarial { 100 } else { 256 }) as u64)? as u32;
     let buffer_size = positive("sac.buffer_size", s.buffer_size.unwrap_or(1_000_000))?;
     if buffer_size < batch_size as u64 {
         return Err(bad("sac.buffer_size", format!("{buffer_size} is smaller than sac.batch_size = {batch_size}")));
@@ -405,8 +451,12 @@ fn resolve_sac(s: &SacSpec, for_irl: bool) -> Result<SacSettings, SpecError> {
         alpha: s.alpha.or(for_irl.then_some(0.2)).map(|a| positive_real("sac.alpha", a)).transpose()?,
         initial_alpha: positive_real("sac.initial_alpha", s.initial_alpha.unwrap_or(1.0))?,
         target_entropy: s.target_entropy.map(|t| finite("sac.target_entropy", t)).transpose()?,
-        learning_starts: s.learning_starts.unwrap_or(if for_irl { 1_000 } else { 10_000 }),
-        update_to_data: positive_real("sac.update_to_data", s.update_to_data.unwrap_or(1.0))?,
+        learning_starts: s.learning_starts.unwrap_or(match (for_irl, adversarial) {
+            (_, true) => 5_000,
+            (true, false) => 1_000,
+            (false, false) => 10_000,
+        }),
+        update_to_data: positive_real("sac.update_to_data", s.update_to_data.unwrap_or(if adversarial { 0.1 } else { 1.0 }))?,
         rate_tolerance: s.rate_tolerance.unwrap_or(1_000),
         push_every: positive("sac.push_every", s.push_every.unwrap_or(100) as u64)? as u32,
     })
@@ -476,27 +526,34 @@ impl From<&ResolvedSpec> for JobSpec {
             name: Some(s.name.clone()),
             env: s.env.clone(),
             seed: Some(s.seed),
-            // Derived for irl jobs, so not echoed there.
-            total_env_steps: irl.is_none().then_some(s.total_env_steps),
+            // Derived for looped irl jobs, so not echoed there.
+            total_env_steps: irl.is_none_or(|i| i.algorithm.is_adversarial()).then_some(s.total_env_steps),
             algorithm: irl.map(|i| algorithm_name(i.algorithm).to_string()),
             dataset: irl.map(|i| i.dataset.clone()),
             expert_trajs: irl.map(|i| i.expert_trajs),
             horizon: (s.horizon > 0).then_some(s.horizon),
-            irl: irl.map(|i| IrlSpec {
-                iterations: Some(i.iterations),
-                sac_steps_per_iter: Some(i.sac_steps_per_iter),
-                agent_trajs_per_iter: Some(i.agent_trajs_per_iter),
-                disc_iters: Some(i.disc_iters),
-                disc_batch: Some(i.disc_batch),
-                reward_steps_per_iter: Some(i.reward_steps_per_iter),
-                reward_lr: Some(i.reward_lr),
-                reward_weight_decay: Some(i.reward_weight_decay),
-                cov_with_expert: Some(i.cov_with_expert),
-                resample_episodes: Some(i.resample_episodes),
-                eval_every: Some(i.eval_every),
-                constraint: Some(match i.constraint { Constraint::WeightClip => "weight-clip", Constraint::GradientPenalty => "gradient-penalty" }.into()),
-                divergence: i.divergence.map(|d| serde_json::to_value(d).ok().and_then(|v| v.as_str().map(str::to_string)).unwrap_or_default()),
-                reward_source: Some(match i.reward_source { RewardSource::Reward => "reward", RewardSource::Critic => "critic" }.into()),
+            irl: irl.map(|i| {
+                // Echo only the keys that apply, so the echo resolves to the same job.
+                let looped = !i.algorithm.is_adversarial();
+                let lp = |v| looped.then_some(v);
+                IrlSpec {
+                    iterations: lp(i.iterations),
+                    sac_steps_per_iter: looped.then_some(i.sac_steps_per_iter),
+                    agent_trajs_per_iter: lp(i.agent_trajs_per_iter),
+                    disc_iters: lp(i.disc_iters),
+                    disc_batch: Some(i.disc_batch),
+                    reward_steps_per_iter: lp(i.reward_steps_per_iter),
+                    reward_lr: looped.then_some(i.reward_lr),
+                    reward_weight_decay: Some(i.reward_weight_decay),
+                    cov_with_expert: Some(i.cov_with_expert),
+                    resample_episodes: Some(i.resample_episodes),
+                    eval_every: lp(i.eval_every),
+                    constraint: looped.then(|| match i.constraint { Constraint::WeightClip => "weight-clip", Constraint::GradientPenalty => "gradient-penalty" }.into()),
+                    divergence: i.divergence.map(|d| serde_json::to_value(d).ok().and_then(|v| v.as_str().map(str::to_string)).unwrap_or_default()),
+                    reward_source: Some(match i.reward_source { RewardSource::Reward => "reward", RewardSource::Critic => "critic" }.into()),
+                    reward_scale: (!looped).then_some(i.reward_scale),
+                    normalize_obs: (!looped).then_some(i.normalize_obs),
+                }
             }),
             critic: irl.map(|i| CriticSpec {
                 optimizer: Some(i.critic.optimizer.clone()),
@@ -553,6 +610,8 @@ pub fn algorithm_name(a: Algorithm) -> &'static str {
         Algorithm::StIrl => "st-irl",
         Algorithm::MaxEntIrl => "maxent-irl",
         Algorithm::FIrl => "f-irl",
+        Algorithm::FMaxRkl => "f-max-rkl",
+        Algorithm::Gail => "gail",
     }
 }
 
@@ -583,8 +642,43 @@ mod tests {
 
     #[test]
     fn resolving_the_echoed_spec_is_idempotent() {
-        let s = resolve_offline(&spec("kind = \"rl\"\nenv = \"Hopper-v5\"\n[sac]\nalpha = 0.2")).unwrap();
-        assert_eq!(resolve_offline(&JobSpec::from(&s)).unwrap(), s);
+        // A restarted server re-resolves the stored echo, so every kind must survive it.
+        let irl = "kind = \"irl\"\nenv = \"Hopper-v5\"\ndataset = \"d\"\nhorizon = 1000\n";
+        for text in [
+            "kind = \"rl\"\nenv = \"Hopper-v5\"\n[sac]\nalpha = 0.2".to_string(),
+            "kind = \"rl\"\nenv = \"stirl/PointMazeIV-v0\"\n[reward]\ncheckpoint = \"j-1\"".to_string(),
+            "kind = \"collect\"\nenv = \"Hopper-v5\"\n[collect]\nrandom = true".to_string(),
+            format!("{irl}algorithm = \"st-irl\""),
+            format!("{irl}algorithm = \"f-irl\"\n[irl]\ndivergence = \"js\""),
+            format!("{irl}algorithm = \"gail\"\ntotal_env_steps = 20000"),
+            format!("{irl}algorithm = \"f-max-rkl\""),
+        ] {
+            // Offline, the expert return is NaN (no dataset), which never equals itself.
+            let offline = |spec: &JobSpec| {
+                let mut r = resolve_offline(spec).unwrap();
+                if let Some(i) = r.irl.as_mut() {
+                    i.expert_return = 0.0;
+                }
+                r
+            };
+            let s = offline(&spec(&text));
+            assert_eq!(offline(&JobSpec::from(&s)), s, "{text}");
+        }
+    }
+
+    #[test]
+    fn the_adversarial_baselines_take_the_schedule_of_section_5() {
+        let s = resolve_offline(&spec("kind = \"irl\"\nenv = \"Hopper-v5\"\ndataset = \"d\"\nhorizon = 1000\nalgorithm = \"gail\"")).unwrap();
+        let i = s.irl.as_ref().unwrap();
+        assert_eq!((s.sac.learning_starts, s.sac.update_to_data, s.sac.batch_size, s.total_env_steps), (5_000, 0.1, 256, 1_000_000));
+        assert_eq!((i.disc_batch, i.critic.lambda, i.critic.lr, i.critic.blocks, i.critic.hidden), (256, 4.0, 3e-4, 2, 128));
+        assert_eq!((i.reward_scale, i.normalize_obs), (0.2, true));
+        let cheetah = resolve_offline(&spec("kind = \"irl\"\nenv = \"HalfCheetah-v5\"\ndataset = \"d\"\nhorizon = 1000\nalgorithm = \"f-max-rkl\"")).unwrap();
+        assert_eq!(cheetah.irl.as_ref().map(|i| (i.reward_scale, i.normalize_obs)), Some((2.0, false)));
+        let looped = resolve_offline(&spec("kind = \"irl\"\nenv = \"Hopper-v5\"\ndataset = \"d\"\nhorizon = 1000\nalgorithm = \"gail\"\n[irl]\niterations = 5"));
+        assert_eq!(looped.unwrap_err().to_string(), "irl.iterations: does not apply to gail (replay-based: set total_env_steps and eval.every_steps)");
+        let scale = resolve_offline(&spec("kind = \"irl\"\nenv = \"Hopper-v5\"\ndataset = \"d\"\nhorizon = 1000\n[irl]\nreward_scale = 1.0"));
+        assert!(scale.unwrap_err().to_string().starts_with("irl.reward_scale: only applies"));
     }
 
     #[test]

@@ -5,6 +5,7 @@
 use super::replay::{ReplayRing, Rows};
 use super::sac::{Losses, Sac, SacConfig};
 use super::weights::{from_safetensors, to_safetensors};
+use crate::irl::adversarial::AdversarialTrainer;
 use crate::irl::frozen::{self, FrozenReward};
 use crate::learn::resume::{self, ResumeState};
 use crate::irl::trainer::{IrlLosses, IrlTrainer};
@@ -92,6 +93,11 @@ struct Learner<'a> {
     window: (Instant, u64, u64),
     last_publish: Instant,
     irl: Option<IrlRun>,
+    /// f-MAX-RKL and GAIL: the discriminator trained beside SAC, and its last loss.
+    adversarial: Option<AdversarialTrainer>,
+    last_disc_loss: f64,
+    /// IRL jobs: returns of the uniformly random policy (version 0), for `normalized_score`.
+    random_returns: Vec<f64>,
     /// Transfer jobs: the frozen learned reward SAC trains on instead of the env's.
     frozen_reward: Option<FrozenReward>,
 }
@@ -103,8 +109,6 @@ struct IrlRun {
     /// Policy version of the agent trajectories requested and not yet all here.
     awaiting: Option<u64>,
     episodes: Vec<EpisodeData>,
-    /// Returns of the uniformly random policy (version 0), for `normalized_score`.
-    random_returns: Vec<f64>,
     last: IrlLosses,
 }
 
@@ -132,19 +136,14 @@ impl<'a> Learner<'a> {
         };
         let keep_rows = resume.as_ref().map(|(_, s)| s.metrics_rows);
         let log = RunLog::open(&service.run_dir(&job.id), keep_rows).map_err(|e| format!("cannot open the metric files: {e}"))?;
-        let irl = match &spec.irl {
-            Some(settings) => {
-                let expert = expert_states(service, settings, env)?;
-                Some(IrlRun {
-                    trainer: IrlTrainer::new(settings.clone(), expert, device),
-                    iteration: 0,
-                    awaiting: None,
-                    episodes: Vec::new(),
-                    random_returns: Vec::new(),
-                    last: IrlLosses::default(),
-                })
+        let expert = spec.irl.as_ref().map(|s| expert_states(service, s, env)).transpose()?;
+        let (irl, adversarial) = match (&spec.irl, expert) {
+            (Some(settings), Some(expert)) if settings.algorithm.is_adversarial() => (None, Some(AdversarialTrainer::new(settings, &expert, device))),
+            (Some(settings), Some(expert)) => {
+                let run = IrlRun { trainer: IrlTrainer::new(settings.clone(), expert, device), iteration: 0, awaiting: None, episodes: Vec::new(), last: IrlLosses::default() };
+                (Some(run), None)
             }
-            None => None,
+            _ => (None, None),
         };
         let frozen_reward = match &spec.reward_checkpoint {
             Some(reference) => {
@@ -179,6 +178,9 @@ impl<'a> Learner<'a> {
             window: (Instant::now(), 0, 0),
             last_publish: Instant::now(),
             irl,
+            adversarial,
+            last_disc_loss: f64::NAN,
+            random_returns: Vec::new(),
             frozen_reward,
         };
         if let Some((folder, state)) = resume {
@@ -197,8 +199,11 @@ impl<'a> Learner<'a> {
         if let Some(irl) = self.irl.as_mut() {
             irl.trainer.restore(&read("irl.safetensors")?)?;
             irl.iteration = state.irl_iteration;
-            irl.random_returns = state.random_returns.clone();
         }
+        if let Some(adversarial) = self.adversarial.as_mut() {
+            adversarial.restore(&read("disc.safetensors")?)?;
+        }
+        self.random_returns = state.random_returns.clone();
         let rows = resume::restore_replay(folder, &mut self.ring)?;
         self.steps = state.steps;
         self.updates = state.updates;
@@ -224,7 +229,7 @@ impl<'a> Learner<'a> {
 
     fn run(&mut self, rx: &Receiver<LearnerMsg>) -> Result<Outcome, String> {
         let limiter = self.job.limiter;
-        if self.irl.as_ref().is_some_and(|irl| irl.random_returns.is_empty()) {
+        if self.job.spec.irl.is_some() && self.random_returns.is_empty() {
             // The uniformly random policy's return, the zero of `normalized_score`.
             self.request_trajectories(0, self.job.spec.eval.episodes, false);
         }
@@ -275,8 +280,14 @@ impl<'a> Learner<'a> {
     }
 
     fn ingest(&mut self, b: DecodedBatch) -> std::io::Result<()> {
-        self.ring.push(&Rows { obs: &b.obs, actions: &b.actions, rewards: &b.rewards, next_obs: &b.next_obs, terminated: &b.terminated });
-        self.steps += b.n as u64;
+        // Credits come in whole batches, so the last one can reach past the budget
+        // (after a short batch); the rows beyond it are not used.
+        let room = self.job.spec.total_env_steps.saturating_sub(self.steps) as usize;
+        let n = b.n.min(room);
+        let (o, a) = (self.env.obs_dim as usize, self.env.act_dim as usize);
+        let rows = Rows { obs: &b.obs[..n * o], actions: &b.actions[..n * a], rewards: &b.rewards[..n], next_obs: &b.next_obs[..n * o], terminated: &b.terminated[..n] };
+        self.ring.push(&rows);
+        self.steps += n as u64;
         self.lags.push(self.version.saturating_sub(b.policy_version));
         for (i, r) in b.episode_returns.iter().enumerate() {
             self.log.scalar("charts/episodic_return", self.steps, *r)?;
@@ -302,10 +313,15 @@ impl<'a> Learner<'a> {
         };
         // IRL and transfer jobs relabel with the learned reward, scoring the state the
         // action was taken in (f-IRL's `prev_obs` convention); the env's reward is unused.
-        let rewards = match (&self.irl, &self.frozen_reward) {
-            (Some(irl), _) => irl.trainer.relabel(&batch.obs),
-            (None, Some(reward)) => reward.score(&batch.obs),
-            (None, None) => batch.rewards.shallow_clone(),
+        let rewards = match (&self.irl, &mut self.adversarial, &self.frozen_reward) {
+            (Some(irl), _, _) => irl.trainer.relabel(&batch.obs),
+            // §5: one discriminator step on the batch's states, then SAC on its reward.
+            (None, Some(disc), _) => {
+                self.last_disc_loss = disc.step(&batch.obs, &mut self.rng);
+                disc.reward(&batch.obs)
+            }
+            (None, None, Some(reward)) => reward.score(&batch.obs),
+            (None, None, None) => batch.rewards.shallow_clone(),
         };
         self.last_losses = self.sac.update(&batch, &rewards);
         self.updates += 1;
@@ -317,6 +333,9 @@ impl<'a> Learner<'a> {
             let l = self.last_losses;
             for (tag, v) in [("losses/qf", l.qf), ("losses/actor", l.actor), ("losses/alpha", l.alpha_loss), ("losses/alpha_value", l.alpha)] {
                 self.log.scalar(tag, self.steps, v).map_err(io)?;
+            }
+            if self.adversarial.is_some() {
+                self.log.scalar("losses/discriminator", self.steps, self.last_disc_loss).map_err(io)?;
             }
         }
         if self.updates % self.job.spec.sac.push_every as u64 == 0 {
@@ -388,12 +407,12 @@ impl<'a> Learner<'a> {
     }
 
     fn on_episode(&mut self, e: EpisodeData) -> Result<(), String> {
-        let Some(settings) = self.job.spec.irl.clone() else { return Ok(()) };
-        let Some(irl) = self.irl.as_mut() else { return Ok(()) };
         if e.policy_version == 0 {
-            irl.random_returns.push(e.episode_return);
+            self.random_returns.push(e.episode_return);
             return Ok(());
         }
+        let Some(settings) = self.job.spec.irl.clone() else { return Ok(()) };
+        let Some(irl) = self.irl.as_mut() else { return Ok(()) };
         if irl.awaiting.is_none_or(|v| e.policy_version < v) {
             return Ok(());
         }
@@ -449,13 +468,13 @@ impl<'a> Learner<'a> {
             self.log.scalar("eval/success_rate", step, rate).map_err(io)?;
             self.last_success_rate = Some(rate);
         }
-        if let (Some(settings), Some(irl)) = (&self.job.spec.irl, &self.irl) {
+        if let Some(settings) = &self.job.spec.irl {
             let expert = settings.expert_return;
             if expert.is_finite() && expert > 0.0 {
                 self.log.scalar("eval/expert_ratio", step, (mean / expert).min(1.0)).map_err(io)?;
             }
-            if !irl.random_returns.is_empty() {
-                let random = irl.random_returns.iter().sum::<f64>() / irl.random_returns.len() as f64;
+            if !self.random_returns.is_empty() {
+                let random = self.random_returns.iter().sum::<f64>() / self.random_returns.len() as f64;
                 if (expert - random).abs() > 1e-9 {
                     self.log.scalar("eval/normalized_score", step, (mean - random) / (expert - random)).map_err(io)?;
                 }
@@ -482,7 +501,7 @@ impl<'a> Learner<'a> {
             last_success_rate: self.last_success_rate,
             recent_returns: self.recent_returns.iter().copied().collect(),
             irl_iteration: self.irl.as_ref().map_or(0, |i| i.iteration),
-            random_returns: self.irl.as_ref().map_or_else(Vec::new, |i| i.random_returns.clone()),
+            random_returns: self.random_returns.clone(),
         }
     }
 
@@ -514,6 +533,10 @@ impl<'a> Learner<'a> {
         };
         let mut files = vec![("policy.safetensors".to_string(), actor), ("sac.safetensors".to_string(), full)];
         let mut manifest = manifest;
+        if let Some(disc) = &self.adversarial {
+            files.push(("disc.safetensors".into(), to_safetensors(&disc.named_state(), None).map_err(|e| e.to_string())?));
+            manifest.files.push(("disc.safetensors".into(), "the f-MAX-RKL / GAIL discriminator and its Adam moments".into()));
+        }
         if let Some(irl) = &self.irl {
             files.push(("reward.safetensors".into(), to_safetensors(&irl.trainer.reward_state(), None).map_err(|e| e.to_string())?));
             files.push(("irl.safetensors".into(), to_safetensors(&irl.trainer.named_state(), None).map_err(|e| e.to_string())?));
