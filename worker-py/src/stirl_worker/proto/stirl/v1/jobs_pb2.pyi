@@ -61,7 +61,7 @@ class JobSpec(_message.Message):
     def __init__(self, kind: _Optional[str] = ..., name: _Optional[str] = ..., env: _Optional[str] = ..., seed: _Optional[int] = ..., total_env_steps: _Optional[int] = ..., sac: _Optional[_Union[SacSpec, _Mapping]] = ..., rollout: _Optional[_Union[RolloutSpec, _Mapping]] = ..., eval: _Optional[_Union[EvalSpec, _Mapping]] = ..., learner: _Optional[_Union[LearnerSpec, _Mapping]] = ..., algorithm: _Optional[str] = ..., dataset: _Optional[str] = ..., expert_trajs: _Optional[int] = ..., horizon: _Optional[int] = ..., irl: _Optional[_Union[IrlSpec, _Mapping]] = ..., critic: _Optional[_Union[CriticSpec, _Mapping]] = ..., reward: _Optional[_Union[RewardSpec, _Mapping]] = ..., collect: _Optional[_Union[CollectSpec, _Mapping]] = ...) -> None: ...
 
 class IrlSpec(_message.Message):
-    __slots__ = ("iterations", "sac_steps_per_iter", "agent_trajs_per_iter", "disc_iters", "disc_batch", "reward_steps_per_iter", "reward_lr", "reward_weight_decay", "cov_with_expert", "resample_episodes", "eval_every", "constraint", "divergence", "reward_source")
+    __slots__ = ("iterations", "sac_steps_per_iter", "agent_trajs_per_iter", "disc_iters", "disc_batch", "reward_steps_per_iter", "reward_lr", "reward_weight_decay", "cov_with_expert", "resample_episodes", "eval_every", "constraint", "divergence", "reward_source", "reward_scale", "normalize_obs")
     ITERATIONS_FIELD_NUMBER: _ClassVar[int]
     SAC_STEPS_PER_ITER_FIELD_NUMBER: _ClassVar[int]
     AGENT_TRAJS_PER_ITER_FIELD_NUMBER: _ClassVar[int]
@@ -76,6 +76,8 @@ class IrlSpec(_message.Message):
     CONSTRAINT_FIELD_NUMBER: _ClassVar[int]
     DIVERGENCE_FIELD_NUMBER: _ClassVar[int]
     REWARD_SOURCE_FIELD_NUMBER: _ClassVar[int]
+    REWARD_SCALE_FIELD_NUMBER: _ClassVar[int]
+    NORMALIZE_OBS_FIELD_NUMBER: _ClassVar[int]
     iterations: int
     sac_steps_per_iter: int
     agent_trajs_per_iter: int
@@ -90,7 +92,9 @@ class IrlSpec(_message.Message):
     constraint: str
     divergence: str
     reward_source: str
-    def __init__(self, iterations: _Optional[int] = ..., sac_steps_per_iter: _Optional[int] = ..., agent_trajs_per_iter: _Optional[int] = ..., disc_iters: _Optional[int] = ..., disc_batch: _Optional[int] = ..., reward_steps_per_iter: _Optional[int] = ..., reward_lr: _Optional[float] = ..., reward_weight_decay: _Optional[float] = ..., cov_with_expert: _Optional[bool] = ..., resample_episodes: _Optional[int] = ..., eval_every: _Optional[int] = ..., constraint: _Optional[str] = ..., divergence: _Optional[str] = ..., reward_source: _Optional[str] = ...) -> None: ...
+    reward_scale: float
+    normalize_obs: bool
+    def __init__(self, iterations: _Optional[int] = ..., sac_steps_per_iter: _Optional[int] = ..., agent_trajs_per_iter: _Optional[int] = ..., disc_iters: _Optional[int] = ..., disc_batch: _Optional[int] = ..., reward_steps_per_iter: _Optional[int] = ..., reward_lr: _Optional[float] = ..., reward_weight_decay: _Optional[float] = ..., cov_with_expert: _Optional[bool] = ..., resample_episodes: _Optional[int] = ..., eval_every: _Optional[int] = ..., constraint: _Optional[str] = ..., divergence: _Optional[str] = ..., reward_source: _Optional[str] = ..., reward_scale: _Optional[float] = ..., normalize_obs: _Optional[bool] = ...) -> None: ...
 
 class CriticSpec(_message.Message):
     __slots__ = ("optimizer", "lr", "weight_decay", "clip", "blocks", "hidden")
