@@ -97,19 +97,65 @@ pub fn read_states(dir: &Path, meta: &DatasetMeta) -> Result<Array3<f32>, Datase
     Array3::from_shape_vec((n, t1.saturating_sub(1), d), states).map_err(npz)
 }
 
+/// A zero-sized element that reads no data: reading an array of it makes
+/// ndarray-npy parse the header and hand over the number of values the header
+/// declares, before anything is allocated for them.
+struct HeaderOnly;
+
+#[derive(Debug)]
+struct DeclaredLen(usize);
+
+impl std::fmt::Display for DeclaredLen {
+    fn fmt(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+        write!(f, "the header declares {} values", self.0)
+    }
+}
+
+impl std::error::Error for DeclaredLen {}
+
+impl ndarray_npy::ReadableElement for HeaderOnly {
+    fn read_to_end_exact_vec<R: std::io::Read>(_: R, _: &py_literal::Value, len: usize) -> Result<Vec<Self>, ndarray_npy::ReadDataError> {
+        Err(ndarray_npy::ReadDataError::ParseData(Box::new(DeclaredLen(len))))
+    }
+}
+
+/// Refuses a header that declares more values than the file can hold. ndarray-npy
+/// allocates the declared length before reading, so a 100-byte file claiming
+/// (2^40, 1, 1) would abort the whole server on the failed allocation. Arrays are
+/// stored uncompressed (`.npy`, and the `.npz` entries this build can read), so
+/// their data is never larger than the file.
+fn check_declared<T, E: std::error::Error + 'static>(probe: Result<T, E>, file_bytes: u64, key: &str) -> Result<(), DatasetError> {
+    let Err(e) = probe else { return Ok(()) };
+    let mut cause: Option<&(dyn std::error::Error + 'static)> = Some(&e);
+    while let Some(c) = cause {
+        if let Some(&DeclaredLen(len)) = c.downcast_ref::<DeclaredLen>() {
+            if (len as u64).saturating_mul(4) > file_bytes {
+                return Err(DatasetError::Shape(key.into(), format!("its header declares {len} values, more than a {file_bytes}-byte file holds")));
+            }
+            return Ok(());
+        }
+        cause = c.source();
+    }
+    // The header itself is bad; the real read refuses it the same way, before allocating.
+    Ok(())
+}
+
 /// Reads user-supplied `(N, T, d)` states from `.npy`, or from `.npz` (key `obs`,
 /// or its only array), and checks them. f64 data is converted to f32.
 pub fn import_states(path: &Path, obs_dim: u32, env: &str) -> Result<Array3<f32>, DatasetError> {
     let is_npz = path.extension().is_some_and(|e| e == "npz");
+    let file_bytes = std::fs::metadata(path)?.len();
     let states: Array3<f32> = if is_npz {
         let mut r = NpzReader::new(std::fs::File::open(path)?).map_err(npz)?;
         let names = r.names().map_err(npz)?;
         let key = names.iter().find(|n| n.trim_end_matches(".npy") == "obs").or(if names.len() == 1 { names.first() } else { None });
         let key = key.ok_or_else(|| DatasetError::Shape("obs".into(), format!("the .npz holds {names:?}; name the states array `obs`")))?.clone();
         let key = key.trim_end_matches(".npy").to_string();
+        check_declared(r.by_name::<ndarray::OwnedRepr<HeaderOnly>, ndarray::Ix3>(&key), file_bytes, &key)?;
         r.by_name::<ndarray::OwnedRepr<f32>, ndarray::Ix3>(&key).or_else(|_| r.by_name::<ndarray::OwnedRepr<f64>, ndarray::Ix3>(&key).map(|a| a.mapv(|v| v as f32))).map_err(|e| DatasetError::Shape(key.clone(), format!("expected a float (N, T, d) array: {e}")))?
     } else {
         let read = |p: &Path| -> Result<Array3<f32>, DatasetError> {
+            check_declared(<ndarray::Array3<HeaderOnly> as ndarray_npy::ReadNpyExt>::read_npy(std::fs::File::open(p)?), file_bytes, "obs")?;
             let f = std::fs::File::open(p)?;
             match ndarray_npy::ReadNpyExt::read_npy(f) {
                 Ok(a) => Ok(a),
@@ -207,5 +253,55 @@ mod tests {
         let empty = Array3::<f32>::zeros((0, 3, 4));
         ndarray_npy::WriteNpyExt::write_npy(&empty, std::fs::File::create(&p).unwrap()).unwrap();
         assert!(matches!(import_states(&p, 4, "E"), Err(DatasetError::Empty(_))));
+    }
+
+    /// An .npy whose header claims `shape` but which holds only 16 data bytes.
+    fn npy_claiming(shape: &str) -> Vec<u8> {
+        let mut header = format!("{{'descr': '<f4', 'fortran_order': False, 'shape': {shape}, }}").into_bytes();
+        header.resize(117, b' ');
+        header.push(b'\n');
+        let mut out = b"\x93NUMPY\x01\x00".to_vec();
+        out.extend((header.len() as u16).to_le_bytes());
+        out.extend(header);
+        out.extend([0u8; 16]);
+        out
+    }
+
+    /// A one-entry uncompressed zip, as `np.savez` writes it.
+    fn stored_zip(name: &str, data: &[u8]) -> Vec<u8> {
+        let mut crc = !0u32;
+        for &b in data {
+            crc ^= b as u32;
+            for _ in 0..8 {
+                crc = if crc & 1 != 0 { (crc >> 1) ^ 0xEDB8_8320 } else { crc >> 1 };
+            }
+        }
+        let (crc, size, n) = ((!crc).to_le_bytes(), (data.len() as u32).to_le_bytes(), (name.len() as u16).to_le_bytes());
+        let mut local = [&0x0403_4b50u32.to_le_bytes()[..], &[20, 0, 0, 0, 0, 0, 0, 0, 0, 0], &crc, &size, &size, &n, &[0, 0], name.as_bytes(), data].concat();
+        let central = [&0x0201_4b50u32.to_le_bytes()[..], &[20, 0, 20, 0, 0, 0, 0, 0, 0, 0, 0, 0], &crc, &size, &size, &n, &[0; 12], &[0; 4], name.as_bytes()].concat();
+        let end = [&0x0605_4b50u32.to_le_bytes()[..], &[0, 0, 0, 0, 1, 0, 1, 0], &(central.len() as u32).to_le_bytes(), &(local.len() as u32).to_le_bytes(), &[0, 0]].concat();
+        local.extend(central);
+        local.extend(end);
+        local
+    }
+
+    #[test]
+    fn a_header_claiming_more_than_the_file_holds_is_refused_before_allocating() {
+        // Found by tests/fuzz_inputs.rs: ndarray-npy allocated the declared 4 TiB and
+        // the failed allocation aborted the process (the server, on ImportDataset).
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("x.npy");
+        std::fs::write(&p, npy_claiming("(1099511627776, 1, 1)")).unwrap();
+        let err = import_states(&p, 1, "E").unwrap_err().to_string();
+        assert!(err.contains("header declares 1099511627776 values, more than a 144-byte file holds"), "{err}");
+        let z = dir.path().join("x.npz");
+        std::fs::write(&z, stored_zip("obs.npy", &npy_claiming("(1099511627776, 1, 1)"))).unwrap();
+        let err = import_states(&z, 1, "E").unwrap_err().to_string();
+        assert!(err.contains("header declares 1099511627776 values"), "{err}");
+        // Files that hold what their header says still read.
+        std::fs::write(&p, npy_claiming("(1, 2, 2)")).unwrap();
+        assert_eq!(import_states(&p, 2, "E").unwrap().dim(), (1, 2, 2));
+        std::fs::write(&z, stored_zip("obs.npy", &npy_claiming("(1, 2, 2)"))).unwrap();
+        assert_eq!(import_states(&z, 2, "E").unwrap().dim(), (1, 2, 2));
     }
 }
