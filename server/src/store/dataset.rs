@@ -129,6 +129,11 @@ fn check_declared<T, E: std::error::Error + 'static>(probe: Result<T, E>, file_b
     let mut cause: Option<&(dyn std::error::Error + 'static)> = Some(&e);
     while let Some(c) = cause {
         if let Some(&DeclaredLen(len)) = c.downcast_ref::<DeclaredLen>() {
+            if len == 0 {
+                // Refused here rather than after reading: ndarray-npy panics on an
+                // empty shape whose other axes multiply past isize::MAX, e.g. (0, 2^62, 4).
+                return Err(DatasetError::Empty(format!("`{key}` holds no values")));
+            }
             if (len as u64).saturating_mul(4) > file_bytes {
                 return Err(DatasetError::Shape(key.into(), format!("its header declares {len} values, more than a {file_bytes}-byte file holds")));
             }
@@ -303,5 +308,15 @@ mod tests {
         assert_eq!(import_states(&p, 2, "E").unwrap().dim(), (1, 2, 2));
         std::fs::write(&z, stored_zip("obs.npy", &npy_claiming("(1, 2, 2)"))).unwrap();
         assert_eq!(import_states(&z, 2, "E").unwrap().dim(), (1, 2, 2));
+    }
+
+    #[test]
+    fn an_empty_shape_with_huge_axes_is_refused_without_a_panic() {
+        // Found by tests/fuzz_inputs.rs: ndarray-npy panicked on (0, 2^62, 4), whose
+        // non-zero axes overflow isize; the import then left its temporary file behind.
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("x.npy");
+        std::fs::write(&p, npy_claiming("(0, 4611686018427387904, 4)")).unwrap();
+        assert!(matches!(import_states(&p, 4, "E"), Err(DatasetError::Empty(_))));
     }
 }
