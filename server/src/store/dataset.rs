@@ -153,9 +153,9 @@ pub fn import_states(path: &Path, obs_dim: u32, env: &str) -> Result<Array3<f32>
     let states: Array3<f32> = if is_npz {
         let mut r = NpzReader::new(std::fs::File::open(path)?).map_err(npz)?;
         let names = r.names().map_err(npz)?;
-        let key = names.iter().find(|n| n.trim_end_matches(".npy") == "obs").or(if names.len() == 1 { names.first() } else { None });
+        // `names` are numpy's (one `.npy` dropped); `by_name` adds it back when needed.
+        let key = names.iter().find(|n| *n == "obs").or(if names.len() == 1 { names.first() } else { None });
         let key = key.ok_or_else(|| DatasetError::Shape("obs".into(), format!("the .npz holds {names:?}; name the states array `obs`")))?.clone();
-        let key = key.trim_end_matches(".npy").to_string();
         check_declared(r.by_name::<ndarray::OwnedRepr<HeaderOnly>, ndarray::Ix3>(&key), file_bytes, &key)?;
         r.by_name::<ndarray::OwnedRepr<f32>, ndarray::Ix3>(&key).or_else(|_| r.by_name::<ndarray::OwnedRepr<f64>, ndarray::Ix3>(&key).map(|a| a.mapv(|v| v as f32))).map_err(|e| DatasetError::Shape(key.clone(), format!("expected a float (N, T, d) array: {e}")))?
     } else {
@@ -318,5 +318,15 @@ mod tests {
         let p = dir.path().join("x.npy");
         std::fs::write(&p, npy_claiming("(0, 4611686018427387904, 4)")).unwrap();
         assert!(matches!(import_states(&p, 4, "E"), Err(DatasetError::Empty(_))));
+    }
+
+    #[test]
+    fn a_lone_npz_array_is_found_by_its_numpy_name() {
+        // Found by tests/fuzz_inputs.rs: the entry `obs.npy.npy` (numpy's `obs.npy`)
+        // was looked up as `obs` and not found, although it is the only array.
+        let dir = tempfile::tempdir().unwrap();
+        let z = dir.path().join("x.npz");
+        std::fs::write(&z, stored_zip("obs.npy.npy", &npy_claiming("(1, 2, 2)"))).unwrap();
+        assert_eq!(import_states(&z, 2, "E").unwrap().dim(), (1, 2, 2));
     }
 }
