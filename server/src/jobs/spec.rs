@@ -195,7 +195,12 @@ pub fn resolve(spec: &JobSpec, datasets: Option<DatasetLookup>) -> Result<Resolv
     let irl = irl.map(|i| i.settings(horizon));
     let total_env_steps = match (&irl, spec.total_env_steps) {
         (Some(_), Some(_)) => return Err(bad("total_env_steps", "irl jobs derive it from irl.iterations × irl.sac_steps_per_iter; leave it unset")),
-        (Some(i), None) => sac.learning_starts.unwrap_or(1_000) + i.iterations as u64 * i.sac_steps_per_iter,
+        (Some(i), None) => {
+            let starts = sac.learning_starts.unwrap_or(1_000);
+            (i.iterations as u64).checked_mul(i.sac_steps_per_iter).and_then(|s| s.checked_add(starts)).ok_or_else(|| {
+                bad("irl.sac_steps_per_iter", format!("{} × irl.iterations = {} (+ sac.learning_starts = {starts}) is more env steps than fit in 64 bits", i.sac_steps_per_iter, i.iterations))
+            })?
+        }
         (None, t) => positive("total_env_steps", t.unwrap_or(1_000_000))?,
     };
     let collect = match kind {
@@ -588,6 +593,18 @@ mod tests {
             let err = resolve_offline(&spec(&format!("kind = \"rl\"\nenv = \"Hopper-v5\"\n{toml}"))).unwrap_err();
             assert_eq!(err.field, field, "{toml}: {err}");
         }
+    }
+
+    #[test]
+    fn an_irl_budget_past_64_bits_is_refused() {
+        // Found by tests/fuzz_inputs.rs: iterations × sac_steps_per_iter overflowed
+        // (a panic in debug builds, a wrapped-around budget in release).
+        let toml = "kind = \"irl\"\nenv = \"Hopper-v5\"\ndataset = \"d-1\"\n[irl]\niterations = 4294967295\nsac_steps_per_iter = 9223372036854775807";
+        let err = resolve_offline(&spec(toml)).unwrap_err();
+        assert_eq!(err.field, "irl.sac_steps_per_iter", "{err}");
+        let toml = "kind = \"irl\"\nenv = \"Hopper-v5\"\ndataset = \"d-1\"\n[irl]\niterations = 2\nsac_steps_per_iter = 9223372036854775807";
+        // 2 × (2^63 - 1) still fits; adding the default 1 000 learning_starts does not.
+        assert_eq!(resolve_offline(&spec(toml)).unwrap_err().field, "irl.sac_steps_per_iter");
     }
 
     #[test]
