@@ -29,6 +29,8 @@ pub enum BatchError {
     Episodes { returns: usize, lengths: usize },
     #[error("trajectory has {got} steps, expected the horizon {want}")]
     Horizon { got: u32, want: u32 },
+    #[error("trajectory length {length} is longer than its {steps} steps")]
+    EpisodeLength { length: u32, steps: u32 },
 }
 
 fn floats(field: &'static str, bytes: &[u8], n: u32, width: u32) -> Result<Vec<f32>, BatchError> {
@@ -104,6 +106,9 @@ pub fn decode_episode(t: &Trajectory, env: &EnvInfo, horizon: u32) -> Result<Epi
     if t.terminated.len() != t.steps as usize {
         return Err(BatchError::Length { field: "terminated", got: t.terminated.len(), want: t.steps as usize, n: t.steps });
     }
+    if t.length > t.steps {
+        return Err(BatchError::EpisodeLength { length: t.length, steps: t.steps });
+    }
     if !t.episode_return.is_finite() {
         return Err(BatchError::NonFinite { field: "episode_return", row: 0 });
     }
@@ -162,5 +167,15 @@ mod tests {
         assert!(matches!(decode(&b, &ENV), Err(BatchError::Length { field: "obs", got: 12, want: 16, n: 2 })));
         let b = TransitionBatch { actions: le(&[0.5, 3.0]), ..good() };
         assert!(matches!(decode(&b, &ENV), Err(BatchError::ActionRange { row: 1, .. })));
+    }
+
+    #[test]
+    fn refuses_a_trajectory_longer_than_its_steps() {
+        // Found by tests/fuzz_inputs.rs: `length` (steps before absorption) past the
+        // horizon was accepted and went into the dataset's `lengths`.
+        let t = Trajectory { obs_dim: 2, act_dim: 1, steps: 2, obs: le(&[0.0; 6]), actions: le(&[0.0; 2]), rewards: le(&[0.0; 2]), terminated: vec![0, 0], length: 2, ..Default::default() };
+        assert_eq!(decode_episode(&t, &ENV, 2).unwrap().length, 2);
+        let t = Trajectory { length: 3, ..t };
+        assert_eq!(decode_episode(&t, &ENV, 2).unwrap_err(), BatchError::EpisodeLength { length: 3, steps: 2 });
     }
 }
