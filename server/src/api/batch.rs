@@ -20,7 +20,7 @@ pub enum BatchError {
     #[error("batch action width {got} does not match the env's act_dim {want}")]
     ActWidth { got: u32, want: u32 },
     #[error("batch field `{field}` has {got} bytes, expected {want} for {n} transitions")]
-    Length { field: &'static str, got: usize, want: usize, n: u32 },
+    Length { field: &'static str, got: usize, want: u64, n: u64 },
     #[error("batch field `{field}` holds a non-finite value (NaN or inf) in transition {row}")]
     NonFinite { field: &'static str, row: usize },
     #[error("batch action {value} in transition {row} is outside the policy range [-1, 1]")]
@@ -33,9 +33,10 @@ pub enum BatchError {
     EpisodeLength { length: u32, steps: u32 },
 }
 
-fn floats(field: &'static str, bytes: &[u8], n: u32, width: u32) -> Result<Vec<f32>, BatchError> {
-    let want = n as usize * width as usize * 4;
-    if bytes.len() != want {
+fn floats(field: &'static str, bytes: &[u8], n: u64, width: u32) -> Result<Vec<f32>, BatchError> {
+    // Saturating: a trajectory header may claim (2^32 - 1) + 1 rows of 2^32 - 1 values.
+    let want = n.saturating_mul(width as u64).saturating_mul(4);
+    if bytes.len() as u64 != want {
         return Err(BatchError::Length { field, got: bytes.len(), want, n });
     }
     let values: Vec<f32> = bytes.chunks_exact(4).map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]])).collect();
@@ -60,15 +61,15 @@ pub fn decode(b: &TransitionBatch, env: &EnvInfo) -> Result<DecodedBatch, BatchE
     if b.act_dim != env.act_dim {
         return Err(BatchError::ActWidth { got: b.act_dim, want: env.act_dim });
     }
-    let obs = floats("obs", &b.obs, n, env.obs_dim)?;
-    let next_obs = floats("next_obs", &b.next_obs, n, env.obs_dim)?;
-    let actions = floats("actions", &b.actions, n, env.act_dim)?;
-    let rewards = floats("rewards", &b.rewards, n, 1)?;
+    let obs = floats("obs", &b.obs, n as u64, env.obs_dim)?;
+    let next_obs = floats("next_obs", &b.next_obs, n as u64, env.obs_dim)?;
+    let actions = floats("actions", &b.actions, n as u64, env.act_dim)?;
+    let rewards = floats("rewards", &b.rewards, n as u64, 1)?;
     if let Some(i) = actions.iter().position(|a| a.abs() > 1.0 + 1e-5) {
         return Err(BatchError::ActionRange { value: actions[i], row: i / env.act_dim as usize });
     }
     if b.terminated.len() != n as usize {
-        return Err(BatchError::Length { field: "terminated", got: b.terminated.len(), want: n as usize, n });
+        return Err(BatchError::Length { field: "terminated", got: b.terminated.len(), want: n as u64, n: n as u64 });
     }
     if b.episode_returns.len() != b.episode_lengths.len() {
         return Err(BatchError::Episodes { returns: b.episode_returns.len(), lengths: b.episode_lengths.len() });
@@ -100,11 +101,12 @@ pub fn decode_episode(t: &Trajectory, env: &EnvInfo, horizon: u32) -> Result<Epi
     if t.act_dim != env.act_dim {
         return Err(BatchError::ActWidth { got: t.act_dim, want: env.act_dim });
     }
-    let obs = floats("obs", &t.obs, t.steps + 1, env.obs_dim)?;
-    let actions = floats("actions", &t.actions, t.steps, env.act_dim)?;
-    let rewards = floats("rewards", &t.rewards, t.steps, 1)?;
+    let steps = t.steps as u64;
+    let obs = floats("obs", &t.obs, steps + 1, env.obs_dim)?;
+    let actions = floats("actions", &t.actions, steps, env.act_dim)?;
+    let rewards = floats("rewards", &t.rewards, steps, 1)?;
     if t.terminated.len() != t.steps as usize {
-        return Err(BatchError::Length { field: "terminated", got: t.terminated.len(), want: t.steps as usize, n: t.steps });
+        return Err(BatchError::Length { field: "terminated", got: t.terminated.len(), want: steps, n: steps });
     }
     if t.length > t.steps {
         return Err(BatchError::EpisodeLength { length: t.length, steps: t.steps });
@@ -177,5 +179,14 @@ mod tests {
         assert_eq!(decode_episode(&t, &ENV, 2).unwrap().length, 2);
         let t = Trajectory { length: 3, ..t };
         assert_eq!(decode_episode(&t, &ENV, 2).unwrap_err(), BatchError::EpisodeLength { length: 3, steps: 2 });
+    }
+
+    #[test]
+    fn a_trajectory_claiming_u32_max_steps_and_width_is_refused() {
+        // Found by tests/fuzz_inputs.rs: `steps + 1` and `rows × width × 4` overflowed
+        // (a panic in debug builds; in release a wrapped length could match the bytes).
+        let wide = EnvInfo { obs_dim: u32::MAX, act_dim: u32::MAX, max_episode_steps: 0 };
+        let t = Trajectory { obs_dim: u32::MAX, act_dim: u32::MAX, steps: u32::MAX, ..Default::default() };
+        assert!(matches!(decode_episode(&t, &wide, u32::MAX), Err(BatchError::Length { field: "obs", want: u64::MAX, n: 4_294_967_296, .. })));
     }
 }
