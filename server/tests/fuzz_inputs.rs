@@ -687,11 +687,17 @@ mod batch_fuzz {
             }
             Break::NonFinite(f, i, x) => {
                 let v = field(&mut b, f);
+                if v.len() < 4 {
+                    return None; // emptied by an earlier break
+                }
                 let i = i % (v.len() / 4);
                 v[4 * i..4 * i + 4].copy_from_slice(&x.to_le_bytes());
                 BatchError::NonFinite { field: FLOAT_FIELDS[f], row: i / widths[f] as usize }
             }
             Break::Action(i, x) => {
+                if b.actions.len() < 4 {
+                    return None;
+                }
                 let i = i % (b.actions.len() / 4);
                 b.actions[4 * i..4 * i + 4].copy_from_slice(&x.to_le_bytes());
                 // The first out-of-range action is reported; earlier ones may already be at the edge.
