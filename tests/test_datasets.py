@@ -36,7 +36,7 @@ def test_import_checks_width_nan_and_emptiness_and_stores_nothing_on_error(serve
     for path, env, message in [
         (wide, "stirl/PointMaze-v0", "invalid dataset: dataset observation width 5 does not match stirl/PointMaze-v0's obs_dim 4"),
         (nan, "stirl/PointMaze-v0", "invalid dataset: dataset holds a non-finite value (NaN or inf) in `obs` at episode 1, step 7"),
-        (empty, "stirl/PointMaze-v0", "invalid dataset: dataset is empty: shape (0, 10, 4)"),
+        (empty, "stirl/PointMaze-v0", "invalid dataset: dataset is empty: `obs` holds no values"),
         (good, "NoSuchEnv-v0", "env: no connected worker can make `NoSuchEnv-v0`"),
     ]:
         out = cli(server, "datasets", "import", str(path), "--env", env)
