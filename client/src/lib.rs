@@ -6,6 +6,8 @@ pub mod embedded;
 pub mod plot;
 pub mod progress;
 pub mod reward_report;
+pub mod reward_net;
+pub mod rollouts;
 pub mod sweep;
 pub mod transfer;
 

@@ -7,15 +7,11 @@
 //! evaluated here with the server's own reward network code. Pearson and
 //! Spearman correlations per state set, and a scatter PNG.
 
-use crate::{download_artifact, download_dataset, grpc, plot, progress, state_name, Client};
+use crate::rollouts::{checkpoints_with, collect_spec, resolve_checkpoint, submit_collect, wait_dataset, Rollouts, Source};
+use crate::{grpc, plot, reward_net, Client};
 use anyhow::Context;
-use ndarray::{Array1, Array2, Array3};
-use ndarray_npy::NpzReader;
 use std::path::Path;
-use stirl_proto::v1::{CollectSpec, GetJobRequest, Job, JobSpec, ListArtifactsRequest, SubmitJobRequest};
-use stirl_server::irl::nets::RewardNet;
-use stirl_server::store::checkpoint::Manifest;
-use tch::{nn, Device, Tensor};
+use stirl_proto::v1::{GetJobRequest, ListArtifactsRequest};
 
 /// Which state each true reward `r_t` (paid for the step `s_t → s_{t+1}`) is compared at.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
@@ -73,28 +69,6 @@ pub fn spearman(x: &[f64], y: &[f64]) -> f64 {
     pearson(&ranks(x), &ranks(y))
 }
 
-/// The arrays of a (non-state-only) dataset the report needs.
-pub struct Rollouts {
-    /// `(N, T+1, d)`.
-    pub obs: Array3<f32>,
-    /// `(N, T)`.
-    pub rews: Array2<f32>,
-    /// `(N)`: the steps before absorption.
-    pub lengths: Array1<u32>,
-}
-
-pub fn read_rollouts(npz: Vec<u8>) -> anyhow::Result<Rollouts> {
-    let mut r = NpzReader::new(std::io::Cursor::new(npz)).context("dataset: not an .npz file")?;
-    let names = r.names().context("dataset: reading the .npz index")?;
-    anyhow::ensure!(names.iter().any(|k| k.trim_end_matches(".npy") == "rews"), "dataset has no `rews` array (a state-only dataset has no true rewards)");
-    let obs: Array3<f32> = r.by_name("obs").context("dataset: reading `obs`")?;
-    let rews: Array2<f32> = r.by_name("rews").context("dataset: reading `rews`")?;
-    let lengths: Array1<u32> = r.by_name("lengths").context("dataset: reading `lengths`")?;
-    let (n, t1, _) = obs.dim();
-    anyhow::ensure!(rews.dim() == (n, t1.saturating_sub(1)) && lengths.len() == n, "dataset: obs {:?}, rews {:?} and lengths {:?} do not fit together", obs.dim(), rews.dim(), lengths.len());
-    Ok(Rollouts { obs, rews, lengths })
-}
-
 /// States (flattened `M × d`) and their true rewards, for every step before absorption.
 pub fn pairs(data: &Rollouts, pairing: Pairing) -> (Vec<f32>, Vec<f64>) {
     let (n, t1, d) = data.obs.dim();
@@ -109,34 +83,6 @@ pub fn pairs(data: &Rollouts, pairing: Pairing) -> (Vec<f32>, Vec<f64>) {
     (states, rewards)
 }
 
-/// Loads `reward.safetensors` into the reward network of ALGORITHMS.md §6.
-pub fn load_reward(bytes: &[u8], obs_dim: i64, hidden: i64) -> anyhow::Result<(nn::VarStore, RewardNet)> {
-    let vs = nn::VarStore::new(Device::Cpu);
-    let net = RewardNet::new(&vs.root(), obs_dim, hidden);
-    let tensors = stirl_server::learn::weights::from_safetensors(bytes).context("reward.safetensors")?;
-    let vars = vs.variables();
-    if let Some(extra) = tensors.keys().find(|k| !vars.contains_key(*k)) {
-        anyhow::bail!("reward.safetensors holds `{extra}`, which the reward network (fc1, fc2, fc3) does not have");
-    }
-    for (name, var) in vars {
-        let t = tensors.get(&name).with_context(|| format!("reward.safetensors has no `{name}`"))?;
-        anyhow::ensure!(t.size() == var.size(), "reward.safetensors: `{name}` is {:?}, expected {:?} (obs_dim {obs_dim}, hidden {hidden})", t.size(), var.size());
-        let mut var = var;
-        tch::no_grad(|| var.copy_(t));
-    }
-    Ok((vs, net))
-}
-
-/// `r_θ` of `M × d` flattened states.
-pub fn score(net: &RewardNet, states: &[f32], obs_dim: usize) -> anyhow::Result<Vec<f64>> {
-    if states.is_empty() {
-        return Ok(vec![]);
-    }
-    let x = Tensor::from_slice(states).view([(states.len() / obs_dim) as i64, obs_dim as i64]);
-    let out = tch::no_grad(|| net.forward(&x));
-    Ok(Vec::<f32>::try_from(&out).context("reading r_θ")?.into_iter().map(f64::from).collect())
-}
-
 /// One scored state set.
 pub struct Scored {
     pub label: String,
@@ -144,52 +90,6 @@ pub struct Scored {
     pub dataset: String,
     pub learned: Vec<f64>,
     pub truth: Vec<f64>,
-}
-
-/// The folder names of a job's checkpoints holding `file`, oldest first.
-fn checkpoints_with(artifacts: &[stirl_proto::v1::Artifact], file: &str) -> Vec<String> {
-    let mut out: Vec<String> = artifacts
-        .iter()
-        .filter_map(|a| a.name.strip_prefix("checkpoints/")?.strip_suffix(&format!("/{file}")).map(str::to_string))
-        .filter(|f| !f.contains('/'))
-        .collect();
-    out.sort();
-    out.dedup();
-    out
-}
-
-/// Where a state set comes from.
-#[derive(Debug, Clone, PartialEq)]
-pub enum Source {
-    /// Uniformly random actions (`collect.random = true`).
-    Random,
-    /// A checkpoint folder of the IRL job, rolled out by its policy.
-    Policy { checkpoint: String, deterministic: bool },
-}
-
-/// A `collect` job gathering `episodes` fixed-horizon episodes (the IRL job's
-/// horizon) on the IRL job's env.
-pub fn collect_spec(job: &Job, label: &str, source: &Source, episodes: u32) -> JobSpec {
-    let spec = job.spec.clone().unwrap_or_default();
-    let collect = match source {
-        Source::Random => CollectSpec { random: Some(true), episodes: Some(episodes), ..Default::default() },
-        Source::Policy { checkpoint, deterministic } => CollectSpec {
-            job: Some(job.id.clone()),
-            checkpoint: Some(checkpoint.clone()),
-            episodes: Some(episodes),
-            deterministic: Some(*deterministic),
-            random: None,
-        },
-    };
-    JobSpec {
-        kind: "collect".into(),
-        name: Some(format!("{}-reward-report-{label}", job.name)),
-        env: spec.env.clone(),
-        seed: spec.seed,
-        horizon: spec.horizon,
-        collect: Some(collect),
-        ..Default::default()
-    }
 }
 
 pub struct Options<'a> {
@@ -208,38 +108,24 @@ pub async fn run(client: &mut Client, job_id: &str, opt: Options<'_>) -> anyhow:
     let kind = job.spec.as_ref().map(|s| s.kind.as_str()).unwrap_or_default();
     anyhow::ensure!(kind == "irl", "job {job_id} is a `{kind}` job; reward-report needs an irl job (it scores the learned reward)");
     let artifacts = grpc(client.list_artifacts(ListArtifactsRequest { job_id: job_id.to_string() }).await)?.artifacts;
-    let rewards = checkpoints_with(&artifacts, "reward.safetensors");
-    let checkpoint = match opt.checkpoint {
-        Some(c) => c,
-        None => match download_artifact(client, job_id, "checkpoints/best.txt").await {
-            Ok(b) => String::from_utf8_lossy(&b).trim().to_string(),
-            Err(_) => rewards.last().cloned().with_context(|| format!("job {job_id} has no reward checkpoint yet"))?,
-        },
-    };
-    anyhow::ensure!(rewards.contains(&checkpoint), "job {job_id} has no checkpoint `{checkpoint}` with a reward (it has: {})", if rewards.is_empty() { "none".into() } else { rewards.join(", ") });
-    let manifest: Manifest = serde_json::from_slice(&download_artifact(client, job_id, &format!("checkpoints/{checkpoint}/manifest.json")).await?).context("manifest.json")?;
-    let reward = manifest.reward.clone().with_context(|| format!("checkpoint {checkpoint} has no reward section in its manifest"))?;
-    let bytes = download_artifact(client, job_id, &format!("checkpoints/{checkpoint}/reward.safetensors")).await?;
-    let (_vs, net) = load_reward(&bytes, manifest.obs_dim as i64, reward.hidden as i64)?;
+    let checkpoint = resolve_checkpoint(client, job_id, &artifacts, opt.checkpoint, "reward.safetensors", "a reward").await?;
+    let learned = reward_net::fetch(client, job_id, &checkpoint).await?;
+    let (manifest, reward) = (&learned.manifest, &learned.reward);
     let final_policy = checkpoints_with(&artifacts, "policy.safetensors").last().cloned().with_context(|| format!("job {job_id} has no policy checkpoint"))?;
 
     let sources = [("random policy", "random", Source::Random), ("final policy", "policy", Source::Policy { checkpoint: final_policy.clone(), deterministic: opt.deterministic })];
     // Both collect jobs are submitted before waiting, so they run side by side.
     let mut submitted = Vec::new();
     for (label, short, source) in &sources {
-        let spec = collect_spec(&job, short, source, opt.episodes);
-        let c = grpc(client.submit_job(SubmitJobRequest { spec: Some(spec) }).await)?.job.context("server returned no job")?;
-        eprintln!("collect job {} ({label}, {} episodes)", c.id, opt.episodes);
-        submitted.push((label.to_string(), c.id));
+        let id = submit_collect(client, collect_spec(&job, format!("{}-reward-report-{short}", job.name), source, opt.episodes)).await?;
+        eprintln!("collect job {id} ({label}, {} episodes)", opt.episodes);
+        submitted.push((label.to_string(), id));
     }
     let mut scored = Vec::new();
     for (label, id) in submitted {
-        let done = progress::watch(client, &id).await?;
-        anyhow::ensure!(state_name(&done) == "succeeded", "collect job {id} ({label}) {}: {}", state_name(&done), done.reason);
-        let dataset = done.reason.strip_prefix("wrote dataset ").with_context(|| format!("collect job {id} did not name its dataset: `{}`", done.reason))?.trim().to_string();
-        let data = read_rollouts(download_dataset(client, &dataset).await?).with_context(|| format!("dataset {dataset}"))?;
+        let (dataset, data) = wait_dataset(client, &id, &label).await?;
         let (states, truth) = pairs(&data, opt.pairing);
-        let learned = score(&net, &states, manifest.obs_dim as usize)?;
+        let learned = learned.score(&states)?;
         scored.push(Scored { label, collect_job: id, dataset, learned, truth });
     }
 
@@ -297,12 +183,7 @@ mod tests {
     }
 
     fn rollouts() -> Rollouts {
-        // 2 episodes, T = 2, d = 1; the second is absorbed after 1 step.
-        Rollouts {
-            obs: Array3::from_shape_vec((2, 3, 1), vec![0.0, 1.0, 2.0, 10.0, 11.0, 11.0]).unwrap(),
-            rews: Array2::from_shape_vec((2, 2), vec![-1.0, -2.0, -3.0, 0.0]).unwrap(),
-            lengths: Array1::from(vec![2, 1]),
-        }
+        crate::rollouts::tests::rollouts()
     }
 
     #[test]
@@ -310,69 +191,5 @@ mod tests {
         let data = rollouts();
         assert_eq!(pairs(&data, Pairing::Next), (vec![1.0, 2.0, 11.0], vec![-1.0, -2.0, -3.0]));
         assert_eq!(pairs(&data, Pairing::Current), (vec![0.0, 1.0, 10.0], vec![-1.0, -2.0, -3.0]));
-    }
-
-    #[test]
-    fn datasets_round_trip_through_the_server_writer() {
-        let dir = tempfile::tempdir().unwrap();
-        let d = rollouts();
-        let meta = stirl_server::store::dataset::DatasetMeta {
-            id: "d-t".into(),
-            env: "E".into(),
-            horizon: 2,
-            episodes: 2,
-            obs_dim: 1,
-            act_dim: 1,
-            returns: vec![-3.0, -3.0],
-            mean_return: Some(-3.0),
-            source: "test".into(),
-            seed: None,
-            state_only: false,
-            success_rate: None,
-        };
-        let data = stirl_server::store::dataset::Rollouts { obs: d.obs.clone(), acts: Array3::zeros((2, 2, 1)), rews: d.rews.clone(), terminated: Array2::zeros((2, 2)), lengths: d.lengths.clone() };
-        stirl_server::store::dataset::write(dir.path(), &meta, &data).unwrap();
-        let back = read_rollouts(std::fs::read(dir.path().join("d-t.npz")).unwrap()).unwrap();
-        assert_eq!((back.obs, back.rews, back.lengths), (d.obs, d.rews, d.lengths));
-        assert!(read_rollouts(b"nope".to_vec()).is_err());
-    }
-
-    #[test]
-    fn a_saved_reward_net_loads_and_scores_like_the_original() {
-        let vs = nn::VarStore::new(Device::Cpu);
-        let net = RewardNet::new(&vs.root(), 3, 8);
-        let named: Vec<(String, Tensor)> = vs.variables().into_iter().collect();
-        let bytes = stirl_server::learn::weights::to_safetensors(&named, None).unwrap();
-        let (_vs2, loaded) = load_reward(&bytes, 3, 8).unwrap();
-        let states = [0.1f32, -0.2, 0.3, 1.0, 2.0, -3.0];
-        let want: Vec<f64> = Vec::<f32>::try_from(&tch::no_grad(|| net.forward(&Tensor::from_slice(&states).view([2, 3])))).unwrap().into_iter().map(f64::from).collect();
-        assert_eq!(score(&loaded, &states, 3).unwrap(), want);
-        let err = load_reward(&bytes, 3, 16).err().unwrap().to_string();
-        assert!(err.contains("expected [16, 3]") || err.contains("expected [16, 16]") || err.contains("expected [1, 16]") || err.contains("expected [16]"), "{err}");
-    }
-
-    #[test]
-    fn collect_specs_follow_the_irl_job_and_validate() {
-        let irl = "kind = \"irl\"\nname = \"maze\"\nenv = \"stirl/PointMaze-v0\"\ndataset = \"d-1\"\nhorizon = 100\nseed = 4\n";
-        let resolved = stirl_server::jobs::spec::resolve(&stirl_server::jobs::spec::parse_toml(irl).unwrap(), None).unwrap();
-        let job = Job { id: "j-1".into(), name: "maze".into(), spec: Some(JobSpec::from(&resolved)), ..Default::default() };
-        let random = collect_spec(&job, "random", &Source::Random, 3);
-        let policy = collect_spec(&job, "policy", &Source::Policy { checkpoint: "step-0000000100".into(), deterministic: false }, 3);
-        for (spec, name) in [(&random, "maze-reward-report-random"), (&policy, "maze-reward-report-policy")] {
-            let r = stirl_server::jobs::spec::resolve(spec, None).unwrap();
-            assert_eq!((r.name.as_str(), r.env.as_str(), r.horizon, r.seed), (name, "stirl/PointMaze-v0", 100, 4));
-        }
-        let c = policy.collect.unwrap();
-        assert_eq!((c.job.as_deref(), c.checkpoint.as_deref(), c.deterministic, c.random), (Some("j-1"), Some("step-0000000100"), Some(false), None));
-        let c = random.collect.unwrap();
-        assert_eq!((c.job, c.random, c.episodes), (None, Some(true), Some(3)));
-    }
-
-    #[test]
-    fn checkpoint_folders_come_from_artifact_names() {
-        let a = |n: &str| stirl_proto::v1::Artifact { job_id: "j".into(), name: n.into(), size_bytes: 1, kind: "x".into() };
-        let arts = [a("checkpoints/step-0000000200/reward.safetensors"), a("checkpoints/step-0000000100/reward.safetensors"), a("checkpoints/step-0000000200/policy.safetensors"), a("spec.toml"), a("checkpoints/best.txt")];
-        assert_eq!(checkpoints_with(&arts, "reward.safetensors"), ["step-0000000100", "step-0000000200"]);
-        assert_eq!(checkpoints_with(&arts, "policy.safetensors"), ["step-0000000200"]);
     }
 }
