@@ -31,7 +31,7 @@ pub struct Panel {
     pub points: Vec<(f64, f64)>,
 }
 
-fn register_font() -> anyhow::Result<()> {
+pub(crate) fn register_font() -> anyhow::Result<()> {
     static LOADED: OnceLock<bool> = OnceLock::new();
     let ok = *LOADED.get_or_init(|| plotters::style::register_font("sans-serif", FontStyle::Normal, dejavu::sans::regular()).is_ok());
     anyhow::ensure!(ok, "the embedded DejaVu Sans font does not load");
