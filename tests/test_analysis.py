@@ -38,6 +38,14 @@ episodes = 2
 """
 
 
+def tiny_irl_spec(dataset_id: str) -> str:
+    """The smoke ST-IRL job at an even smaller budget (200 SAC steps per iteration, 2 eval episodes)."""
+    text = (irl_smoke_spec(dataset_id).replace("[sac]\n", "[sac]\nlearning_starts = 200\n")
+            .replace("[irl]\n", "[irl]\nsac_steps_per_iter = 200\n").replace("episodes = 10", "episodes = 2"))
+    assert all(s in text for s in ["learning_starts = 200", "sac_steps_per_iter = 200", "episodes = 2"]), text
+    return text
+
+
 def png_size(path) -> tuple[int, int]:
     try:
         from PIL import Image
@@ -110,10 +118,7 @@ def test_sweep_compare_and_reward_report(server, start_worker, tmp_path):
     npz = b"".join(c.data for c in server.jobs.DownloadDataset(jobs_pb2.DownloadDatasetRequest(id=dataset_id)))
     assert npz == (server.data_dir / "datasets" / f"{dataset_id}.npz").read_bytes()
     irl_spec = tmp_path / "irl.toml"
-    text = (irl_smoke_spec(dataset_id).replace("[sac]\n", "[sac]\nlearning_starts = 200\n")
-            .replace("[irl]\n", "[irl]\nsac_steps_per_iter = 200\n").replace("episodes = 10", "episodes = 2"))
-    assert all(s in text for s in ["learning_starts = 200", "sac_steps_per_iter = 200", "episodes = 2"]), text
-    irl_spec.write_text(text)
+    irl_spec.write_text(tiny_irl_spec(dataset_id))
     irl = wait_final(server, submit(server, irl_spec), 300)
     assert irl.state == jobs_pb2.JOB_STATE_SUCCEEDED, irl.reason
 

@@ -3,7 +3,9 @@
 
 pub mod compare;
 pub mod embedded;
+pub mod maze;
 pub mod plot;
+pub mod plot_maze;
 pub mod progress;
 pub mod reward_report;
 pub mod reward_net;

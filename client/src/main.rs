@@ -94,6 +94,28 @@ enum Cmd {
         #[arg(short, long, default_value = "report.png")]
         output: PathBuf,
     },
+    /// Draw a PointMaze job's maze with rollouts of its policy (PNG), optionally over its learned reward.
+    PlotMaze {
+        /// The job, or JOB/CHECKPOINT-FOLDER (default: the job's best checkpoint).
+        #[arg(required_unless_present = "print_layouts")]
+        job: Option<String>,
+        /// Episodes the collect job rolls out.
+        #[arg(long, default_value_t = 10)]
+        episodes: u32,
+        /// Sample actions from the policy (default: deterministic, its mean action).
+        #[arg(long)]
+        stochastic: bool,
+        /// Draw the learned reward r_θ(x, y, 0, 0) of an irl job under the rollouts.
+        #[arg(long)]
+        reward_heatmap: bool,
+        /// The picture (PNG, 1000x840).
+        #[arg(short, long, default_value = "maze.png")]
+        output: PathBuf,
+        /// Print the maze layouts this command draws, as JSON, and exit (the tests
+        /// check them against the Python env's).
+        #[arg(long, conflicts_with_all = ["job", "stochastic", "reward_heatmap"])]
+        print_layouts: bool,
+    },
     /// Train SAC on a learned reward in several envs, beside SAC on the true
     /// reward and a random policy in each, and print the comparison.
     Transfer {
@@ -266,6 +288,16 @@ async fn run(cli: Cli) -> anyhow::Result<i32> {
             let mut client = connect(&cli.conn).await?;
             let opt = stirl::reward_report::Options { checkpoint, episodes, deterministic, pairing, output: &output };
             stirl::reward_report::run(&mut client, &job, opt).await
+        }
+        Cmd::PlotMaze { print_layouts: true, .. } => {
+            println!("{}", serde_json::to_string_pretty(&stirl::maze::layouts_json())?);
+            Ok(0)
+        }
+        Cmd::PlotMaze { job, episodes, stochastic, reward_heatmap, output, print_layouts: false } => {
+            let job = job.context("name a job")?;
+            let mut client = connect(&cli.conn).await?;
+            let opt = stirl::plot_maze::Options { episodes, stochastic, reward_heatmap, output: &output };
+            stirl::plot_maze::run(&mut client, &job, opt).await
         }
         Cmd::Transfer { reward, envs, spec, steps, json } => {
             let mut base = match &spec {

@@ -1,0 +1,106 @@
+//! `stirl plot-maze JOB[/CHECKPOINT]`: the maze of a PointMaze job's env with
+//! rollouts of its policy (the paper's Fig. 9), and optionally the learned
+//! reward of an IRL job as a heat map under them.
+//!
+//! The rollouts come from a `collect` job this command submits on the job's
+//! env (its policy checkpoint, deterministic unless `--stochastic`), whose
+//! dataset is downloaded through `DownloadDataset`; the heat map scores the
+//! same checkpoint's `reward.safetensors` (`DownloadArtifact`) here.
+
+use crate::maze::{self, Heat, Picture};
+use crate::rollouts::{collect_spec, resolve_checkpoint, submit_collect, wait_dataset, Source};
+use crate::{grpc, reward_net, Client};
+use std::path::Path;
+use stirl_proto::v1::{GetJobRequest, ListArtifactsRequest};
+
+/// Cells per side of the heat map's grid.
+pub const HEAT_GRID: usize = 100;
+
+pub struct Options<'a> {
+    pub episodes: u32,
+    pub stochastic: bool,
+    pub reward_heatmap: bool,
+    pub output: &'a Path,
+}
+
+/// `JOB` or `JOB/CHECKPOINT-FOLDER`.
+pub fn parse_target(target: &str) -> anyhow::Result<(String, Option<String>)> {
+    let (job, checkpoint) = match target.split_once('/') {
+        Some((j, c)) => (j, Some(c.trim_end_matches('/'))),
+        None => (target, None),
+    };
+    anyhow::ensure!(!job.is_empty() && checkpoint.is_none_or(|c| !c.is_empty() && !c.contains('/')), "`{target}`: expected JOB or JOB/CHECKPOINT (a folder such as step-0000012345)");
+    Ok((job.to_string(), checkpoint.map(str::to_string)))
+}
+
+/// The `(x, y, 0, 0)` observations of the heat map's cell centres, flattened.
+pub fn heat_states(n: usize) -> Vec<f32> {
+    Heat::centres(n).into_iter().flat_map(|(x, y)| [x as f32, y as f32, 0.0, 0.0]).collect()
+}
+
+/// Checks everything it can before submitting the collect job, then draws.
+pub async fn run(client: &mut Client, target: &str, opt: Options<'_>) -> anyhow::Result<i32> {
+    anyhow::ensure!(opt.episodes >= 1, "--episodes must be at least 1");
+    let (job_id, requested) = parse_target(target)?;
+    let job = grpc(client.get_job(GetJobRequest { id: job_id.clone() }).await)?;
+    let spec = job.spec.clone().unwrap_or_default();
+    let layout = maze::layout_of(&job_id, &spec.env)?;
+    if opt.reward_heatmap {
+        anyhow::ensure!(spec.kind == "irl", "--reward-heatmap draws the learned reward of an irl job; job {job_id} is a `{}` job", spec.kind);
+    }
+    let artifacts = grpc(client.list_artifacts(ListArtifactsRequest { job_id: job_id.clone() }).await)?.artifacts;
+    let checkpoint = resolve_checkpoint(client, &job_id, &artifacts, requested, "policy.safetensors", "a policy").await?;
+
+    let heat = if opt.reward_heatmap {
+        tch::set_num_threads(1);
+        let learned = reward_net::fetch(client, &job_id, &checkpoint).await?;
+        anyhow::ensure!(learned.manifest.obs_dim == 4, "checkpoint {checkpoint}'s reward scores {}-wide observations; PointMaze observes (x, y, vx, vy)", learned.manifest.obs_dim);
+        let values = learned.score(&heat_states(HEAT_GRID))?;
+        Some((Heat { n: HEAT_GRID, values, label: "r_θ(x, y, 0, 0)".into() }, learned.reward))
+    } else {
+        None
+    };
+
+    let mode = if opt.stochastic { "stochastic" } else { "deterministic" };
+    let source = Source::Policy { checkpoint: checkpoint.clone(), deterministic: !opt.stochastic };
+    let collect = submit_collect(client, collect_spec(&job, format!("{}-plot-maze", job.name), &source, opt.episodes)).await?;
+    eprintln!("collect job {collect} ({} {mode} episodes of {job_id} {checkpoint})", opt.episodes);
+    let (dataset, data) = wait_dataset(client, &collect, "rollouts").await?;
+    let paths = maze::positions(&data);
+    let reached = maze::successes(&paths);
+
+    let notes = vec![format!("{reached}/{} end in the goal", paths.len()), format!("{mode} policy")];
+    let title = format!("{}: {} / {checkpoint}, {} rollouts", spec.env, job.id, paths.len());
+    maze::write_png(opt.output, &Picture { layout, title, paths: &paths, heat: heat.as_ref().map(|h| &h.0), notes })?;
+
+    println!("plot-maze: job {} ({}) on {}, checkpoint {checkpoint}", job.id, job.name, spec.env);
+    println!("  rollouts  {} {mode} (collect job {collect}, dataset {dataset})", paths.len());
+    println!("  success   {reached}/{} end within {} of the goal", paths.len(), maze::GOAL_RADIUS);
+    if let Some((h, r)) = &heat {
+        let (lo, hi) = h.range();
+        println!("  reward    {} on a {n}x{n} grid: min {lo:.4}, max {hi:.4} ({}, iteration {})", h.label, r.algorithm, r.iteration, n = h.n);
+    }
+    println!("wrote {} ({}x{})", opt.output.display(), maze::WIDTH, maze::HEIGHT);
+    Ok(0)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn targets_are_a_job_or_a_job_and_a_folder() {
+        assert_eq!(parse_target("j-1").unwrap(), ("j-1".into(), None));
+        assert_eq!(parse_target("j-1/step-0000000100").unwrap(), ("j-1".into(), Some("step-0000000100".into())));
+        assert_eq!(parse_target("j-1/step-0000000100/").unwrap(), ("j-1".into(), Some("step-0000000100".into())));
+        for bad in ["", "/step-1", "j-1/", "j-1/a/b"] {
+            assert!(parse_target(bad).unwrap_err().to_string().contains("expected JOB or JOB/CHECKPOINT"), "{bad}");
+        }
+    }
+
+    #[test]
+    fn heat_states_are_cell_centres_at_rest() {
+        let s = heat_states(2);
+        assert_eq!(s, [0.25, 0.25, 0.0, 0.0, 0.75, 0.25, 0.0, 0.0, 0.25, 0.75, 0.0, 0.0, 0.75, 0.75, 0.0, 0.0]);
+    }
+}
