@@ -8,8 +8,6 @@ the kill schedule is STIRL_FAULT_SEED, default 1234) during one job, and keep 20
 streams unread through a job that publishes ~800 events:
 
     STIRL_FAULT_KILLS=100 .venv/bin/python -m pytest -q tests/test_faults.py -m slow -s
-
-Tests marked xfail name a server bug each; they pass once it is fixed.
 """
 
 from __future__ import annotations
@@ -439,8 +437,8 @@ def test_bad_sessions_get_errors_while_a_real_job_runs(tmp_path):
         bad.close()  # what it was granted and did not send returns when its lease runs out
 
         # 3. Undecodable bytes and a message over the gRPC limit, as the first message (the
-        #    session is refused with a status) and after Hello (the stream ends; see the xfail
-        #    test below for what the session is told).
+        #    session is refused with a status) and after Hello (the stream ends; the test
+        #    below checks the status names the problem).
         first_garbage = RawSession(server, "garbage-first", hello=False, heartbeat=False)
         sessions.append(first_garbage)
         first_garbage.send(b"\xff\xff\xff\xff not a protobuf message")
@@ -485,15 +483,6 @@ def test_bad_sessions_get_errors_while_a_real_job_runs(tmp_path):
         server.stop()
 
 
-SILENT_REASON = (
-    "after Hello, the server ends a session it cannot read (undecodable bytes, a message over "
-    "the 16 MiB gRPC limit) or whose lease expired by closing the response stream with status OK, "
-    "lease_ms after the fault, with no message or status naming the problem (it only logs "
-    "`worker stream error: …` / `worker lease expired …` at its own end)"
-)
-
-
-@pytest.mark.xfail(reason=SILENT_REASON, strict=False)
 @pytest.mark.parametrize("fault", ["undecodable", "over-16-MiB", "silent"])
 def test_a_bad_session_is_ended_with_a_status_naming_the_problem(tmp_path, fault):
     server = Server(tmp_path / "data", lease_ms=1000)

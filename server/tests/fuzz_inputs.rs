@@ -418,12 +418,15 @@ mod spec_fuzz {
             prop_assert!(["rmsprop", "adam", "sgd"].contains(&i.critic.optimizer.as_str()));
             prop_assert_eq!(i.divergence.is_some(), i.algorithm == Algorithm::FIrl);
             prop_assert!(i.reward_source == RewardSource::Reward || i.algorithm == Algorithm::StIrl);
-            // An irl job's budget is derived, never wrapped around.
-            let want = s.learning_starts as u128 + i.iterations as u128 * i.sac_steps_per_iter as u128;
-            prop_assert_eq!(r.total_env_steps as u128, want);
+            // A looped irl job's budget is derived, never wrapped around.
+            if !i.algorithm.is_adversarial() {
+                let want = s.learning_starts as u128 + i.iterations as u128 * i.sac_steps_per_iter as u128;
+                prop_assert_eq!(r.total_env_steps as u128, want);
+            }
         }
         if let Some(c) = &r.collect {
-            prop_assert!(!c.job.is_empty() && c.episodes >= 1);
+            // A source job, or uniformly random actions: exactly one.
+            prop_assert!(c.job.as_ref().is_some_and(|j| !j.is_empty()) != c.random && c.episodes >= 1);
         }
         // The resolved spec is echoed (GetJob) and written to runs/<job>/spec.toml;
         // both must resolve to the same job again.
@@ -561,7 +564,7 @@ mod batch_fuzz {
                 floats(nn * a, action()),
                 floats(nn, finite()),
                 proptest::collection::vec(any::<u8>(), nn),
-                proptest::collection::vec((prop_oneof![-1e6f64..1e6, any::<f64>().prop_filter("finite", |v| v.is_finite())], any::<u32>()), 0..4),
+                proptest::collection::vec((prop_oneof![-1e6f64..1e6, any::<f64>().prop_filter("finite", |v| v.is_finite())], any::<u32>()), 0..=nn.min(3)),
                 any::<u64>(),
                 any::<u64>(),
             )
@@ -739,6 +742,7 @@ mod batch_fuzz {
             && fl(&b.rewards, 1)
             && b.terminated.len() as u128 == n
             && b.episode_returns.len() == b.episode_lengths.len()
+            && b.episode_returns.len() as u128 <= n
             && b.episode_returns.iter().all(|r| r.is_finite())
     }
 

@@ -79,6 +79,10 @@ async fn serve_session(service: Arc<Service>, session: u64, mut inbound: Streami
             Ok(None) => break,
             Err(status) => {
                 tracing::info!(session, "worker stream error: {}", status.message());
+                // End the worker's side of the session with the reason, not a bare close.
+                if let Some(w) = lock(&service.pool).workers.get(&session) {
+                    let _ = w.outbox.try_send(Err(tonic::Status::invalid_argument(format!("cannot read the worker's message: {}", status.message()))));
+                }
                 break;
             }
         }

@@ -42,6 +42,11 @@ pub fn dispatch(service: &Arc<Service>) {
 fn expire_leases(service: &Service, pool: &mut WorkerPool, jobs: &[Arc<JobRuntime>]) {
     for gone in pool.expire(service.config.lease, Instant::now()) {
         let w = gone.worker;
+        // Tell the session why it ends, if it still listens (a stalled worker does).
+        let _ = w.outbox.try_send(Err(tonic::Status::deadline_exceeded(format!(
+            "worker lease expired after {} ms without a heartbeat; reconnect",
+            gone.idle.as_millis()
+        ))));
         tracing::warn!(
             worker = %w.worker_id, incarnation = %w.incarnation,
             "worker lease expired after {} ms without a heartbeat; returning its tasks to the queue",
