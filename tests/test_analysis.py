@@ -10,7 +10,7 @@ import math
 import struct
 import tomllib
 
-from conftest import EXAMPLES, cli, connected_workers, wait_final, wait_for
+from conftest import cli, connected_workers, wait_final, wait_for
 from test_irl_pipeline import collect_dataset, irl_smoke_spec, submit
 
 from stirl_worker.proto.stirl.v1 import jobs_pb2

@@ -11,17 +11,12 @@ import signal
 import time
 from collections import Counter
 
-from conftest import EXAMPLES, cli, connected_workers, get_job, wait_final, wait_for
+from conftest import EXAMPLES, connected_workers, get_job, wait_final, wait_for
+from test_irl_pipeline import collect_dataset, smoke_expert, submit
 
 from stirl_worker.proto.stirl.v1 import jobs_pb2
 
 ITERATIONS = 8
-
-
-def submit(server, path) -> str:
-    out = cli(server, "submit", str(path))
-    assert out.returncode == 0, out.stderr
-    return out.stdout.strip()
 
 
 def rows(server, job_id):
@@ -41,13 +36,7 @@ def checkpoints(server, job_id) -> list[str]:
 def test_an_irl_job_survives_two_server_kills(server, start_worker, tmp_path):
     start_worker("w0")
     wait_for(lambda: connected_workers(server) == 1, 60, "the worker to connect")
-    expert_spec = tmp_path / "expert.toml"
-    expert_spec.write_text((EXAMPLES / "sac" / "point_maze_expert.toml").read_text()
-                           .replace("total_env_steps = 30000", "total_env_steps = 3000").replace("every_steps = 5000", "every_steps = 1500"))
-    expert = wait_final(server, submit(server, expert_spec), 300)
-    collect_spec = tmp_path / "collect.toml"
-    collect_spec.write_text((EXAMPLES / "collect" / "point_maze.toml").read_text().replace("EXPERT_JOB_ID", expert.id))
-    dataset = wait_final(server, submit(server, collect_spec), 120).reason.removeprefix("wrote dataset ")
+    dataset = collect_dataset(server, tmp_path, smoke_expert(server, tmp_path).id)
 
     irl_spec = tmp_path / "irl.toml"
     irl_spec.write_text((EXAMPLES / "irl" / "point_maze_st_irl.toml").read_text().replace("DATASET_ID", dataset)

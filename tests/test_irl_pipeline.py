@@ -22,6 +22,16 @@ def submit(server, path) -> str:
     return out.stdout.strip()
 
 
+def smoke_expert(server, tmp_path) -> jobs_pb2.Job:
+    """The PointMaze expert example at a smoke budget (3 000 steps), finished."""
+    expert_spec = tmp_path / "expert.toml"
+    expert_spec.write_text((EXAMPLES / "sac" / "point_maze_expert.toml").read_text()
+                           .replace("total_env_steps = 30000", "total_env_steps = 3000").replace("every_steps = 5000", "every_steps = 1500"))
+    expert = wait_final(server, submit(server, expert_spec), 300)
+    assert expert.state == jobs_pb2.JOB_STATE_SUCCEEDED, expert.reason
+    return expert
+
+
 def collect_dataset(server, tmp_path, expert_id: str) -> str:
     """Rolls the expert's best checkpoint out into a 1-trajectory dataset (the collect example); returns its id."""
     collect_spec = tmp_path / "collect.toml"
@@ -41,12 +51,7 @@ def test_collect_then_every_irl_algorithm_runs(server, start_worker, tmp_path):
     start_worker("w0")
     wait_for(lambda: connected_workers(server) == 1, 60, "the worker to connect")
 
-    expert_spec = tmp_path / "expert.toml"
-    expert_spec.write_text((EXAMPLES / "sac" / "point_maze_expert.toml").read_text()
-                           .replace("total_env_steps = 30000", "total_env_steps = 3000").replace("every_steps = 5000", "every_steps = 1500"))
-    expert = wait_final(server, submit(server, expert_spec), 300)
-    assert expert.state == jobs_pb2.JOB_STATE_SUCCEEDED, expert.reason
-
+    expert = smoke_expert(server, tmp_path)
     dataset_id = collect_dataset(server, tmp_path, expert.id)
     listed = cli(server, "datasets", "show", dataset_id)
     assert listed.returncode == 0 and "1 x 100 steps (obs 4, act 2)" in listed.stdout, listed.stdout + listed.stderr
