@@ -734,7 +734,7 @@ mod tests {
     #[test]
     fn every_example_spec_parses_and_validates() {
         let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../examples");
-        let mut seen = 0;
+        let mut seen: Vec<String> = Vec::new();
         let mut dirs = vec![root];
         while let Some(dir) = dirs.pop() {
             for entry in std::fs::read_dir(&dir).unwrap() {
@@ -745,10 +745,13 @@ mod tests {
                     let text = std::fs::read_to_string(&path).unwrap();
                     let spec = parse_toml(&text).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
                     resolve_offline(&spec).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
-                    seen += 1;
+                    seen.push(path.file_name().unwrap().to_string_lossy().to_string());
                 }
             }
         }
-        assert!(seen >= 2, "found only {seen} example specs");
+        // One per algorithm at f-IRL's MuJoCo settings, and the transfer example, at least.
+        for expected in ["hopper_st_irl.toml", "hopper_maxent_irl.toml", "hopper_f_irl.toml", "hopper_gail.toml", "hopper_f_max_rkl.toml", "ant_st_irl.toml", "point_maze_iv.toml"] {
+            assert!(seen.iter().any(|c| c == expected), "{expected} missing from {seen:?}");
+        }
     }
 }
