@@ -3,6 +3,7 @@
 //! the report that compares them.
 
 use crate::{state_name, status_line, Client};
+use stirl_server::api::job_api::is_final;
 use indicatif::{ProgressBar, ProgressStyle};
 use std::collections::HashMap;
 use std::io::IsTerminal;
@@ -79,10 +80,6 @@ pub async fn submit(client: &mut Client, plans: &[EnvJobs]) -> anyhow::Result<Ve
         ids.push(three.try_into().expect("three jobs"));
     }
     Ok(ids)
-}
-
-fn is_final(job: &Job) -> bool {
-    matches!(state_name(job), "succeeded" | "failed" | "cancelled")
 }
 
 /// Polls until every job has ended, with one progress bar over all their env steps.

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import threading
+
 import numpy as np
 from safetensors.numpy import save
 
@@ -30,3 +32,17 @@ def actor_tensors(
 
 def actor_weights(*args, metadata=None, **kwargs) -> bytes:
     return save(actor_tensors(*args, **kwargs), metadata=metadata)
+
+
+def start_worker(address: str, worker_id: str = "test-worker", max_envs: int = 2, **kw):
+    """A Worker on `address` running in a daemon thread: (worker, thread, [exit code])."""
+    from stirl_worker.worker import Worker, WorkerConfig
+
+    cfg = WorkerConfig(
+        server=address, worker_id=worker_id, max_envs=max_envs, backoff_initial_s=0.05, **kw
+    )
+    worker = Worker(cfg)
+    result = []
+    thread = threading.Thread(target=lambda: result.append(worker.run()), daemon=True)
+    thread.start()
+    return worker, thread, result

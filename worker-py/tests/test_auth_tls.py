@@ -4,29 +4,21 @@ import logging
 import shutil
 import subprocess
 import sys
-import threading
 import time
 
 import grpc
 import pytest
 
+import helpers
 from fake_server import FakeServer
 from stirl_worker.proto.stirl.v1 import worker_pb2 as pb
-from stirl_worker.worker import Worker, WorkerConfig
 
 TOKEN = "s3cret-Tok3n.for_tests"
 REJECTED = "server rejected the worker token ({}): check STIRL_WORKER_TOKEN"
 
 
 def start_worker(address: str, **kw):
-    cfg = WorkerConfig(
-        server=address, worker_id="auth-worker", max_envs=1, backoff_initial_s=0.05, **kw
-    )
-    worker = Worker(cfg)
-    result = []
-    thread = threading.Thread(target=lambda: result.append(worker.run()), daemon=True)
-    thread.start()
-    return worker, thread, result
+    return helpers.start_worker(address, worker_id="auth-worker", max_envs=1, **kw)
 
 
 def session_then_stop(server: FakeServer, thread, result) -> None:

@@ -1,13 +1,11 @@
-import threading
 import uuid
 
 import numpy as np
 import pytest
 
 from fake_server import FakeServer
-from helpers import actor_weights
+from helpers import actor_weights, start_worker
 from stirl_worker.proto.stirl.v1 import worker_pb2 as pb
-from stirl_worker.worker import Worker, WorkerConfig
 
 
 @pytest.fixture
@@ -15,17 +13,6 @@ def server():
     s = FakeServer()
     yield s
     s.stop()
-
-
-def start_worker(address: str, **kw):
-    cfg = WorkerConfig(
-        server=address, worker_id="test-worker", max_envs=2, backoff_initial_s=0.05, **kw
-    )
-    worker = Worker(cfg)
-    result = []
-    thread = threading.Thread(target=lambda: result.append(worker.run()), daemon=True)
-    thread.start()
-    return worker, thread, result
 
 
 def welcome(server: FakeServer) -> pb.Hello:

@@ -34,7 +34,8 @@ pub struct JobApi {
 
 type Stream<T> = Pin<Box<dyn tokio_stream::Stream<Item = Result<T, Status>> + Send>>;
 
-fn is_final(job: &Job) -> bool {
+/// Whether the job has ended (succeeded, failed or cancelled).
+pub fn is_final(job: &Job) -> bool {
     matches!(stirl_proto::v1::JobState::try_from(job.state), Ok(stirl_proto::v1::JobState::Succeeded | stirl_proto::v1::JobState::Failed | stirl_proto::v1::JobState::Cancelled))
 }
 
