@@ -17,17 +17,12 @@ import json
 
 import pytest
 from conftest import EXAMPLES, cli, connected_workers, wait_final, wait_for
+from test_irl_pipeline import submit
 
 from stirl_worker.proto.stirl.v1 import jobs_pb2
 
 TRANSFER_SUCCESS_BAR = 0.8
 RANDOM_SUCCESS_BAR = 0.2
-
-
-def submit(server, path) -> str:
-    out = cli(server, "submit", str(path))
-    assert out.returncode == 0, out.stderr
-    return out.stdout.strip()
 
 
 def finished(server, path, timeout: float) -> jobs_pb2.Job:
