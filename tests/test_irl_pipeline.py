@@ -26,7 +26,7 @@ def smoke_expert(server, tmp_path) -> jobs_pb2.Job:
     """The PointMaze expert example at a smoke budget (3 000 steps), finished."""
     expert_spec = tmp_path / "expert.toml"
     expert_spec.write_text((EXAMPLES / "sac" / "point_maze_expert.toml").read_text()
-                           .replace("total_env_steps = 30000", "total_env_steps = 3000").replace("every_steps = 5000", "every_steps = 1500"))
+                           .replace("total_env_steps = 30000", "total_env_steps = 3000").replace("every_steps = 2500", "every_steps = 1500"))
     expert = wait_final(server, submit(server, expert_spec), 300)
     assert expert.state == jobs_pb2.JOB_STATE_SUCCEEDED, expert.reason
     return expert

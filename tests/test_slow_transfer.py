@@ -1,15 +1,17 @@
-"""Slow acceptance check of reward transfer (ALGORITHMS.md §9.1): a reward learned
-by ST-IRL on stirl/PointMaze-v0 from 1 expert trajectory, transferred to
-stirl/PointMazeIV-v0 (the wall anchored on the other side).
+"""Slow acceptance checks of the PointMaze pipeline: ST-IRL on stirl/PointMaze-v0
+from 1 expert trajectory (the IRL bar), and that reward transferred to
+stirl/PointMazeIV-v0, the wall anchored on the other side (ALGORITHMS.md §9.1).
 
-Budget, all from the examples, seed 0, 2 workers: the expert 30 000 env steps
+Budget and seeds, all from the examples, 2 workers: the expert 30 000 env steps
 (examples/sac/point_maze_expert.toml), 1 deterministic trajectory
 (examples/collect/point_maze.toml), ST-IRL 30 iterations of 500 SAC steps
 (examples/irl/point_maze_st_irl.toml), then SAC for 30 000 env steps on the frozen
-reward (examples/transfer/point_maze_iv.toml). Bar: the transfer policy reaches
-the goal in >= 80 % of 10 deterministic eval episodes; a uniformly random policy
-in < 20 %. Run with `scripts/test.sh --slow -k transfer`. README "Slow checks"
-has the figures of the last run."""
+reward (examples/transfer/point_maze_iv.toml). Bars: the ST-IRL policy's final
+deterministic evaluation has a normalized score >= 0.8 and reaches the goal in
+>= 80 % of 10 episodes; the transfer policy reaches it in >= 80 %; a uniformly
+random policy in < 20 %. Both bars are checked after every figure is printed.
+Run with `scripts/test.sh --slow -k transfer`. README "Slow checks" has the
+figures of the last run."""
 
 from __future__ import annotations
 
@@ -21,6 +23,8 @@ from test_irl_pipeline import submit
 
 from stirl_worker.proto.stirl.v1 import jobs_pb2
 
+IRL_SCORE_BAR = 0.8
+IRL_SUCCESS_BAR = 0.8
 TRANSFER_SUCCESS_BAR = 0.8
 RANDOM_SUCCESS_BAR = 0.2
 
@@ -32,7 +36,7 @@ def finished(server, path, timeout: float) -> jobs_pb2.Job:
 
 
 @pytest.mark.slow
-def test_a_point_maze_reward_transfers_to_the_mirrored_wall(server, start_worker, tmp_path):
+def test_st_irl_learns_point_maze_and_its_reward_transfers_to_the_mirrored_wall(server, start_worker, tmp_path):
     start_worker("w0")
     start_worker("w1")
     wait_for(lambda: connected_workers(server) == 2, 60, "2 workers to connect")
@@ -44,12 +48,22 @@ def test_a_point_maze_reward_transfers_to_the_mirrored_wall(server, start_worker
     irl = tmp_path / "irl.toml"
     irl.write_text((EXAMPLES / "irl" / "point_maze_st_irl.toml").read_text().replace("DATASET_ID", dataset))
     reward_job = finished(server, irl, 2400)
+    final_eval = {}
+    for line in (server.data_dir / "runs" / reward_job.id / "metrics.jsonl").read_text().splitlines():
+        row = json.loads(line)
+        if row["tag"] in ("eval/normalized_score", "eval/success_rate"):
+            final_eval[row["tag"]] = row["value"]
 
     report = tmp_path / "transfer.json"
     out = cli(server, "transfer", reward_job.id, "--envs", "stirl/PointMazeIV-v0", "--json", str(report), timeout=3600)
     print(out.stdout)
     assert out.returncode == 0, out.stderr
     row = json.loads(report.read_text())[0]
-    print(json.dumps({"expert": expert.progress.eval_success_rate, "irl_eval_return": reward_job.progress.eval_return, **row}))
+    print(json.dumps({"expert": expert.progress.eval_success_rate, "irl_eval_return": reward_job.progress.eval_return, "irl": final_eval, **row}))
     assert row["random"]["success_rate"] < RANDOM_SUCCESS_BAR, row
-    assert row["transfer"]["success_rate"] >= TRANSFER_SUCCESS_BAR, row
+    missed = []
+    if final_eval["eval/normalized_score"] < IRL_SCORE_BAR or final_eval["eval/success_rate"] < IRL_SUCCESS_BAR:
+        missed.append(f"ST-IRL on PointMaze-v0: {final_eval} (bars {IRL_SCORE_BAR}, {IRL_SUCCESS_BAR})")
+    if row["transfer"]["success_rate"] < TRANSFER_SUCCESS_BAR:
+        missed.append(f"transfer to PointMazeIV-v0: success {row['transfer']['success_rate']} (bar {TRANSFER_SUCCESS_BAR})")
+    assert not missed, missed
