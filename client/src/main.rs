@@ -6,6 +6,7 @@ use anyhow::Context;
 use clap::{Parser, Subcommand};
 use std::path::PathBuf;
 use std::time::Instant;
+use stirl::embedded::{Embedded, LocalArgs};
 use stirl::{connect, grpc, progress, read_spec, state_name, Connection};
 use stirl_proto::v1::*;
 
@@ -25,14 +26,10 @@ enum Cmd {
     /// Run a job on this machine: server, N local workers, live progress, summary.
     Run {
         spec: PathBuf,
-        /// Local worker processes to start.
-        #[arg(long, default_value_t = 2)]
-        workers: usize,
+        #[command(flatten)]
+        local: LocalArgs,
         #[arg(long, env = "STIRL_DATA_DIR", default_value = "./stirl-data")]
         data_dir: PathBuf,
-        /// The worker executable.
-        #[arg(long, env = "STIRL_WORKER_CMD", default_value = "stirl-worker")]
-        worker_cmd: String,
     },
     /// Submit a job spec (TOML).
     Submit {
@@ -194,7 +191,7 @@ async fn run(cli: Cli) -> anyhow::Result<i32> {
             server.shutdown().await;
             Ok(0)
         }
-        Cmd::Run { spec, workers, data_dir, worker_cmd } => run_embedded(&spec, workers, data_dir, &worker_cmd).await,
+        Cmd::Run { spec, local, data_dir } => run_embedded(&spec, &local, &data_dir).await,
         Cmd::Submit { spec, watch } => {
             let spec = read_spec(&spec)?;
             let mut client = connect(&cli.conn).await?;
@@ -333,36 +330,21 @@ async fn run(cli: Cli) -> anyhow::Result<i32> {
     }
 }
 
-async fn run_embedded(spec_path: &std::path::Path, workers: usize, data_dir: PathBuf, worker_cmd: &str) -> anyhow::Result<i32> {
-    anyhow::ensure!(workers >= 1, "--workers must be at least 1");
+async fn run_embedded(spec_path: &std::path::Path, local: &LocalArgs, data_dir: &std::path::Path) -> anyhow::Result<i32> {
     let spec = read_spec(spec_path)?;
     let started = Instant::now();
-    let args = stirl::embedded::server_args(data_dir.clone());
-    let security = args.security.clone();
-    let server = stirl_server::server::start(&args).await?;
-    let addr = server.grpc_addr.to_string();
-    eprintln!("embedded server on {addr} (metrics http://{}/metrics); starting {workers} workers", server.metrics_addr.map(|a| a.to_string()).unwrap_or_default());
-    let worker_token = security.worker_token.context("embedded mode has a worker token")?;
-    let mut local = stirl::embedded::LocalWorkers::spawn(worker_cmd, workers, &addr, &worker_token, &data_dir.join("logs"))?;
+    let embedded = Embedded::start(data_dir, local).await?;
     let result = async {
-        local.wait_connected(&server).await?;
-        let mut client = connect(&Connection::plain(addr.clone(), security.client_token.clone())).await?;
+        let mut client = embedded.client.clone();
         let job = grpc(client.submit_job(SubmitJobRequest { spec: Some(spec) }).await)?.job.context("server returned no job")?;
         eprintln!("job {} submitted; run folder {}", job.id, data_dir.join("runs").join(&job.id).display());
-        let id = job.id.clone();
-        let finished = tokio::select! {
-            r = progress::watch(&mut client, &id) => r?,
-            _ = stirl_server::server::termination_signal() => {
-                eprintln!("interrupted: cancelling job {id}");
-                let _ = client.cancel_job(CancelJobRequest { id: id.clone() }).await;
-                progress::watch(&mut client, &id).await?
-            }
-        };
-        anyhow::Ok(finished)
+        match embedded.interruptible(progress::watch(&mut client, &job.id)).await? {
+            Some(finished) => Ok(finished),
+            None => grpc(client.get_job(GetJobRequest { id: job.id }).await),
+        }
     }
     .await;
-    local.stop().await;
-    server.shutdown().await;
+    embedded.stop().await;
     let job = result?;
     println!("{}", progress::summary(&job, Some(started.elapsed())));
     println!("  run folder   {}", data_dir.join("runs").join(&job.id).display());
