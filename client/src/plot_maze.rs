@@ -10,7 +10,7 @@
 use crate::maze::{self, Heat, Picture};
 use crate::rollouts::{collect_spec, resolve_checkpoint, submit_collect, wait_dataset, Source};
 use crate::{grpc, reward_net, Client};
-use std::path::Path;
+use std::path::{Path, PathBuf};
 use stirl_proto::v1::{GetJobRequest, ListArtifactsRequest};
 
 /// Cells per side of the heat map's grid.
@@ -38,8 +38,60 @@ pub fn heat_states(n: usize) -> Vec<f32> {
     Heat::centres(n).into_iter().flat_map(|(x, y)| [x as f32, y as f32, 0.0, 0.0]).collect()
 }
 
-/// Checks everything it can before submitting the collect job, then draws.
+/// What one picture shows, for the closing lines of `stirl plot-maze` (its
+/// `Display`) and for `stirl demo`'s list of pictures.
+#[derive(serde::Serialize)]
+pub struct Drawn {
+    pub job: String,
+    pub job_name: String,
+    pub env: String,
+    pub checkpoint: String,
+    /// The collect job that rolled the policy out, and its dataset.
+    pub collect: String,
+    pub dataset: String,
+    pub stochastic: bool,
+    pub episodes: usize,
+    /// Episodes that end within [`maze::GOAL_RADIUS`] of the goal.
+    pub reached: usize,
+    pub heat: Option<HeatSummary>,
+    pub output: PathBuf,
+}
+
+/// The learned reward under the rollouts: what it shows, its range, and where it comes from.
+#[derive(serde::Serialize)]
+pub struct HeatSummary {
+    pub label: String,
+    pub min: f64,
+    pub max: f64,
+    pub algorithm: String,
+    pub iteration: u32,
+}
+
+impl std::fmt::Display for Drawn {
+    fn fmt(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+        let mode = mode(self.stochastic);
+        writeln!(f, "plot-maze: job {} ({}) on {}, checkpoint {}", self.job, self.job_name, self.env, self.checkpoint)?;
+        writeln!(f, "  rollouts  {} {mode} (collect job {}, dataset {})", self.episodes, self.collect, self.dataset)?;
+        writeln!(f, "  success   {}/{} end within {} of the goal", self.reached, self.episodes, maze::GOAL_RADIUS)?;
+        if let Some(h) = &self.heat {
+            writeln!(f, "  reward    {} on a {n}x{n} grid: min {:.4}, max {:.4} ({}, iteration {})", h.label, h.min, h.max, h.algorithm, h.iteration, n = HEAT_GRID)?;
+        }
+        write!(f, "wrote {} ({}x{})", self.output.display(), maze::WIDTH, maze::HEIGHT)
+    }
+}
+
+fn mode(stochastic: bool) -> &'static str {
+    if stochastic { "stochastic" } else { "deterministic" }
+}
+
+/// `stirl plot-maze`: draws, then prints what it drew.
 pub async fn run(client: &mut Client, target: &str, opt: Options<'_>) -> anyhow::Result<i32> {
+    println!("{}", draw(client, target, opt).await?);
+    Ok(0)
+}
+
+/// Checks everything it can before submitting the collect job, then draws.
+pub async fn draw(client: &mut Client, target: &str, opt: Options<'_>) -> anyhow::Result<Drawn> {
     anyhow::ensure!(opt.episodes >= 1, "--episodes must be at least 1");
     let (job_id, requested) = parse_target(target)?;
     let job = grpc(client.get_job(GetJobRequest { id: job_id.clone() }).await)?;
@@ -61,7 +113,7 @@ pub async fn run(client: &mut Client, target: &str, opt: Options<'_>) -> anyhow:
         None
     };
 
-    let mode = if opt.stochastic { "stochastic" } else { "deterministic" };
+    let mode = mode(opt.stochastic);
     let source = Source::Policy { checkpoint: checkpoint.clone(), deterministic: !opt.stochastic };
     let collect = submit_collect(client, collect_spec(&job, format!("{}-plot-maze", job.name), &source, opt.episodes)).await?;
     eprintln!("collect job {collect} ({} {mode} episodes of {job_id} {checkpoint})", opt.episodes);
@@ -73,15 +125,22 @@ pub async fn run(client: &mut Client, target: &str, opt: Options<'_>) -> anyhow:
     let title = format!("{}: {} / {checkpoint}, {} rollouts", spec.env, job.id, paths.len());
     maze::write_png(opt.output, &Picture { layout, title, paths: &paths, heat: heat.as_ref().map(|h| &h.0), notes })?;
 
-    println!("plot-maze: job {} ({}) on {}, checkpoint {checkpoint}", job.id, job.name, spec.env);
-    println!("  rollouts  {} {mode} (collect job {collect}, dataset {dataset})", paths.len());
-    println!("  success   {reached}/{} end within {} of the goal", paths.len(), maze::GOAL_RADIUS);
-    if let Some((h, r)) = &heat {
-        let (lo, hi) = h.range();
-        println!("  reward    {} on a {n}x{n} grid: min {lo:.4}, max {hi:.4} ({}, iteration {})", h.label, r.algorithm, r.iteration, n = h.n);
-    }
-    println!("wrote {} ({}x{})", opt.output.display(), maze::WIDTH, maze::HEIGHT);
-    Ok(0)
+    Ok(Drawn {
+        job: job.id,
+        job_name: job.name,
+        env: spec.env,
+        checkpoint,
+        collect,
+        dataset,
+        stochastic: opt.stochastic,
+        episodes: paths.len(),
+        reached,
+        heat: heat.map(|(h, r)| {
+            let (min, max) = h.range();
+            HeatSummary { label: h.label, min, max, algorithm: r.algorithm, iteration: r.iteration }
+        }),
+        output: opt.output.to_path_buf(),
+    })
 }
 
 #[cfg(test)]
