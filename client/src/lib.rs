@@ -2,6 +2,7 @@
 #![forbid(unsafe_code)]
 
 pub mod compare;
+
 pub mod embedded;
 pub mod maze;
 pub mod plot;
@@ -103,6 +104,12 @@ fn error_chain(e: &dyn std::error::Error) -> String {
 pub fn read_spec(path: &std::path::Path) -> anyhow::Result<JobSpec> {
     let text = std::fs::read_to_string(path).map_err(|e| anyhow::anyhow!("cannot read {}: {e}", path.display()))?;
     stirl_server::jobs::spec::parse_toml(&text).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))
+}
+
+/// Writes `value` as pretty JSON, atomically.
+pub fn write_json(path: &std::path::Path, value: &impl serde::Serialize) -> anyhow::Result<()> {
+    let text = serde_json::to_string_pretty(value)?;
+    stirl_server::store::atomic::write_atomic(path, text.as_bytes()).map_err(|e| anyhow::anyhow!("writing {}: {e}", path.display()))
 }
 
 /// A server error as one readable line.

@@ -306,18 +306,12 @@ async fn run(cli: Cli) -> anyhow::Result<i32> {
             }
             let plans = envs.iter().map(|env| stirl::transfer::plan(&base, &reward, env)).collect::<anyhow::Result<Vec<_>>>()?;
             let mut client = connect(&cli.conn).await?;
-            let ids = stirl::transfer::submit(&mut client, &plans).await?;
-            for (p, [t, s, r]) in plans.iter().zip(&ids) {
-                eprintln!("{}: transfer {t}, true-reward SAC {s}, random {r}", p.env);
-            }
-            let all: Vec<String> = ids.iter().flatten().cloned().collect();
-            let jobs = stirl::transfer::wait_all(&mut client, &all).await?;
-            let rows = stirl::transfer::report(&mut client, &plans, &ids, &jobs).await?;
-            print!("{}", stirl::transfer::table(&rows));
+            let report = stirl::transfer::run(&mut client, &plans).await?;
+            print!("{}", stirl::transfer::table(&report.rows));
             if let Some(path) = json {
-                stirl_server::store::atomic::write_atomic(&path, serde_json::to_string_pretty(&rows)?.as_bytes()).with_context(|| format!("writing {}", path.display()))?;
+                stirl::write_json(&path, &report.rows)?;
             }
-            Ok(if jobs.values().all(|j| state_name(j) == "succeeded") { 0 } else { 1 })
+            Ok(if report.all_succeeded { 0 } else { 1 })
         }
         Cmd::Download { job, name, output } => {
             let mut client = connect(&cli.conn).await?;

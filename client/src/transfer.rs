@@ -95,14 +95,15 @@ pub async fn wait_all(client: &mut Client, ids: &[String]) -> anyhow::Result<Has
             jobs.insert(id.clone(), job);
         }
         let (done, steps, total) = jobs.values().fold((0, 0, 0), |(d, s, t), j| {
-            let p = j.progress.unwrap_or_default();
+            // A collect job counts no env steps against its (unused) budget of 1e6.
+            let p = if j.spec.as_ref().is_some_and(|s| s.kind == "collect") { Default::default() } else { j.progress.unwrap_or_default() };
             (d + is_final(j) as usize, s + p.env_steps, t + p.total_env_steps)
         });
         bar.set_length(total);
         bar.set_position(steps);
         bar.set_message(format!("{done}/{} jobs finished", ids.len()));
         // Without a terminal, a plain line every 10 s.
-        if !tty && polls % 5 == 0 {
+        if !tty && polls.is_multiple_of(5) {
             eprintln!("transfer: {done}/{} jobs finished, {steps}/{total} env steps", ids.len());
         }
         if done == ids.len() {
@@ -112,6 +113,26 @@ pub async fn wait_all(client: &mut Client, ids: &[String]) -> anyhow::Result<Has
         polls += 1;
         tokio::time::sleep(Duration::from_secs(2)).await;
     }
+}
+
+/// Submits every plan's jobs, names them on stderr, follows them to their end
+/// and reports on them.
+pub async fn run(client: &mut Client, plans: &[EnvJobs]) -> anyhow::Result<Report> {
+    let ids = submit(client, plans).await?;
+    for (p, [t, s, r]) in plans.iter().zip(&ids) {
+        eprintln!("{}: transfer {t}, true-reward SAC {s}, random {r}", p.env);
+    }
+    let all: Vec<String> = ids.iter().flatten().cloned().collect();
+    let jobs = wait_all(client, &all).await?;
+    let rows = report(client, plans, &ids, &jobs).await?;
+    Ok(Report { rows, all_succeeded: jobs.values().all(|j| state_name(j) == "succeeded") })
+}
+
+/// What [`run`] found.
+pub struct Report {
+    /// In `plans` order.
+    pub rows: Vec<Row>,
+    pub all_succeeded: bool,
 }
 
 fn learner_outcome(job: &Job) -> Outcome {
