@@ -2,7 +2,7 @@
 #![forbid(unsafe_code)]
 
 pub mod compare;
-
+pub mod demo;
 pub mod embedded;
 pub mod maze;
 pub mod plot;

@@ -31,6 +31,25 @@ enum Cmd {
         #[arg(long, env = "STIRL_DATA_DIR", default_value = "./stirl-data")]
         data_dir: PathBuf,
     },
+    /// The embedded PointMaze reward-transfer demo: ST-IRL on the shipped expert
+    /// trajectory, then SAC on the learned reward in the five maze variants
+    /// beside SAC on the true reward and a random policy; a table and pictures.
+    Demo {
+        #[command(flatten)]
+        local: LocalArgs,
+        /// Its own folder (not STIRL_DATA_DIR): an earlier demo's jobs may stay in it.
+        #[arg(long, default_value = "./stirl-demo")]
+        data_dir: PathBuf,
+        /// Where the PNGs and the JSON report go (default: DATA_DIR/demo).
+        #[arg(long)]
+        output_dir: Option<PathBuf>,
+        /// ST-IRL iterations (default: examples/demo/point_maze_st_irl.toml's).
+        #[arg(long)]
+        irl_iterations: Option<u32>,
+        /// Env steps of each transfer-phase learner (default: examples/demo/point_maze_transfer.toml's).
+        #[arg(long)]
+        transfer_steps: Option<u64>,
+    },
     /// Submit a job spec (TOML).
     Submit {
         spec: PathBuf,
@@ -192,6 +211,14 @@ async fn run(cli: Cli) -> anyhow::Result<i32> {
             Ok(0)
         }
         Cmd::Run { spec, local, data_dir } => run_embedded(&spec, &local, &data_dir).await,
+        Cmd::Demo { local, data_dir, output_dir, irl_iterations, transfer_steps } => {
+            let output_dir = output_dir.unwrap_or_else(|| data_dir.join("demo"));
+            let embedded = Embedded::start(&data_dir, &local).await?;
+            let opt = stirl::demo::Options { irl_iterations, transfer_steps, output_dir: &output_dir };
+            let result = stirl::demo::run(&embedded, opt).await;
+            embedded.stop().await;
+            result
+        }
         Cmd::Submit { spec, watch } => {
             let spec = read_spec(&spec)?;
             let mut client = connect(&cli.conn).await?;
