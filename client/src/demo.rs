@@ -5,7 +5,7 @@
 //! reward and a random policy in each (the jobs of `stirl transfer`). It ends with
 //! the transfer table, a JSON report and maze pictures.
 
-use crate::embedded::Embedded;
+use crate::embedded::{Embedded, LocalArgs};
 use crate::plot_maze::{self, Drawn};
 use crate::transfer::{self, Row};
 use crate::{grpc, progress, state_name, write_json, Client};
@@ -65,21 +65,30 @@ pub fn transfer_plans(reward: &str, steps: Option<u64>) -> anyhow::Result<Vec<tr
     VARIANTS.iter().map(|env| transfer::plan(&base, reward, env)).collect()
 }
 
-/// Runs the demo on `embedded`'s server; Ctrl-C cancels its jobs. Exit code 0
-/// when every job succeeded, whatever the policies learned (the table shows that).
-pub async fn run(embedded: &Embedded, opt: Options<'_>) -> anyhow::Result<i32> {
+/// Runs the demo in embedded mode on `data_dir`; Ctrl-C cancels its jobs. Exit
+/// code 0 when every job succeeded, whatever the policies learned (the table
+/// shows that).
+pub async fn run(data_dir: &Path, local: &LocalArgs, opt: Options<'_>) -> anyhow::Result<i32> {
     check_budgets(&opt)?;
     std::fs::create_dir_all(opt.output_dir).with_context(|| format!("creating {}", opt.output_dir.display()))?;
+    let embedded = Embedded::start(data_dir, local).await?;
+    let report = on_server(&embedded, &opt).await;
+    embedded.stop().await;
+    let Some(report) = report? else { return Ok(1) };
+    let json = opt.output_dir.join("report.json");
+    write_json(&json, &report)?;
+    print!("{}", closing(&report, &json));
+    Ok(if report.all_succeeded { 0 } else { 1 })
+}
+
+/// The phases, after cancelling what an earlier run left unfinished; `None` when interrupted.
+async fn on_server(embedded: &Embedded, opt: &Options<'_>) -> anyhow::Result<Option<Report>> {
     let left = embedded.cancel_earlier().await?;
     if !left.is_empty() {
         eprintln!("cancelled {} unfinished jobs of an earlier run in this data folder: {}", left.len(), left.join(", "));
     }
     let mut client = embedded.client.clone();
-    let Some(report) = embedded.interruptible(phases(&mut client, &opt)).await? else { return Ok(1) };
-    let json = opt.output_dir.join("report.json");
-    write_json(&json, &report)?;
-    print!("{}", closing(&report, &json));
-    Ok(if report.all_succeeded { 0 } else { 1 })
+    embedded.interruptible(phases(&mut client, opt)).await
 }
 
 /// Refuses a bad `--irl-iterations` or `--transfer-steps` before anything is

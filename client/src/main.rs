@@ -213,11 +213,8 @@ async fn run(cli: Cli) -> anyhow::Result<i32> {
         Cmd::Run { spec, local, data_dir } => run_embedded(&spec, &local, &data_dir).await,
         Cmd::Demo { local, data_dir, output_dir, irl_iterations, transfer_steps } => {
             let output_dir = output_dir.unwrap_or_else(|| data_dir.join("demo"));
-            let embedded = Embedded::start(&data_dir, &local).await?;
             let opt = stirl::demo::Options { irl_iterations, transfer_steps, output_dir: &output_dir };
-            let result = stirl::demo::run(&embedded, opt).await;
-            embedded.stop().await;
-            result
+            stirl::demo::run(&data_dir, &local, opt).await
         }
         Cmd::Submit { spec, watch } => {
             let spec = read_spec(&spec)?;
