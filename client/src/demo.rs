@@ -42,7 +42,7 @@ pub struct Report {
     pub pictures: Vec<Drawn>,
     /// Every job ended `succeeded`.
     pub all_succeeded: bool,
-    pub wall_s: f64,
+    pub timings: Timings,
 }
 
 /// The ST-IRL job for `dataset`, with an optional iteration count.
@@ -91,9 +91,9 @@ async fn on_server(embedded: &Embedded, opt: &Options<'_>) -> anyhow::Result<Opt
     embedded.interruptible(phases(&mut client, opt)).await
 }
 
-/// Refuses a bad `--irl-iterations` or `--transfer-steps` before anything is
-/// submitted. The ids are placeholders: offline validation does not look them
-/// up, and the server checks the real ones at submit.
+/// Refuses a bad `--irl-iterations` or `--transfer-steps` before anything
+/// starts. The ids are placeholders: offline validation does not look them up,
+/// and the server checks the real ones at submit.
 fn check_budgets(opt: &Options<'_>) -> anyhow::Result<()> {
     let mut specs = vec![irl_spec("d-check", opt.irl_iterations)?];
     specs.extend(transfer_plans("j-check", opt.transfer_steps)?.into_iter().map(|p| p.transfer));
@@ -103,40 +103,73 @@ fn check_budgets(opt: &Options<'_>) -> anyhow::Result<()> {
     Ok(())
 }
 
+/// Wall-clock seconds of each phase.
+#[derive(Debug, Default, serde::Serialize)]
+pub struct Timings {
+    pub import_s: f64,
+    pub irl_s: f64,
+    pub transfer_s: f64,
+    pub pictures_s: f64,
+}
+
+/// Seconds since `*since`, which moves on to now.
+fn lap(since: &mut Instant) -> f64 {
+    let s = since.elapsed().as_secs_f64();
+    *since = Instant::now();
+    s
+}
+
 async fn phases(client: &mut Client, opt: &Options<'_>) -> anyhow::Result<Report> {
-    let started = Instant::now();
+    let mut t = Timings::default();
+    let mut clock = Instant::now();
     eprintln!("1/4 importing the shipped expert trajectory ({EXPERT_FILE}) ...");
-    let dataset = grpc(client.import_dataset(ImportDatasetRequest { env: SOURCE_ENV.into(), file_name: EXPERT_FILE.into(), data: EXPERT_NPZ.to_vec() }).await)?;
-    eprintln!("    dataset {}: {} episode of {} states on {}", dataset.id, dataset.episodes, dataset.horizon, dataset.env);
-
-    let irl = irl_spec(&dataset.id, opt.irl_iterations)?;
-    let iterations = irl.irl.as_ref().and_then(|i| i.iterations).unwrap_or_default();
-    eprintln!("2/4 ST-IRL on {SOURCE_ENV}: {iterations} iterations, learning a reward from that trajectory ...");
-    let irl_job = grpc(client.submit_job(SubmitJobRequest { spec: Some(irl) }).await)?.job.context("server returned no job")?.id;
-    let done = progress::watch(client, &irl_job).await?;
-    eprintln!("{}", progress::summary(&done, None));
-    anyhow::ensure!(state_name(&done) == "succeeded", "the ST-IRL job {irl_job} {}, so there is no reward to transfer: {}", state_name(&done), done.reason);
-
+    let dataset = import_expert(client).await?;
+    t.import_s = lap(&mut clock);
+    let irl_job = learn_reward(client, &dataset, opt.irl_iterations).await?;
+    t.irl_s = lap(&mut clock);
     let plans = transfer_plans(&irl_job, opt.transfer_steps)?;
     let steps = plans[0].transfer.total_env_steps.unwrap_or_default();
     eprintln!("3/4 transfer: SAC from scratch on the learned reward in {} variants, beside SAC on the true reward and a random policy ({steps} env steps per learner, {} learners at once) ...", plans.len(), 2 * plans.len());
     let transferred = transfer::run(client, &plans).await?;
-
+    t.transfer_s = lap(&mut clock);
     eprintln!("4/4 drawing the mazes ...");
-    let mut pictures = vec![picture(client, &irl_job, true, &opt.output_dir.join(format!("irl-{}.png", short(SOURCE_ENV)))).await?];
-    for row in &transferred.rows {
+    let pictures = draw_pictures(client, &irl_job, &transferred.rows, opt.output_dir).await?;
+    t.pictures_s = lap(&mut clock);
+    Ok(Report { dataset, irl_job, rows: transferred.rows, pictures, all_succeeded: transferred.all_succeeded, timings: t })
+}
+
+/// Registers the shipped trajectory (the `ImportDataset` RPC); returns the dataset id.
+async fn import_expert(client: &mut Client) -> anyhow::Result<String> {
+    let request = ImportDatasetRequest { env: SOURCE_ENV.into(), file_name: EXPERT_FILE.into(), data: EXPERT_NPZ.to_vec() };
+    let d = grpc(client.import_dataset(request).await)?;
+    eprintln!("    dataset {}: {} episode of {} states on {}", d.id, d.episodes, d.horizon, d.env);
+    Ok(d.id)
+}
+
+/// Runs the ST-IRL job on `dataset` to its end; returns its id once it succeeded.
+async fn learn_reward(client: &mut Client, dataset: &str, iterations: Option<u32>) -> anyhow::Result<String> {
+    let spec = irl_spec(dataset, iterations)?;
+    let n = spec.irl.as_ref().and_then(|i| i.iterations).unwrap_or_default();
+    eprintln!("2/4 ST-IRL on {SOURCE_ENV}: {n} iterations, learning a reward from that trajectory ...");
+    let id = grpc(client.submit_job(SubmitJobRequest { spec: Some(spec) }).await)?.job.context("server returned no job")?.id;
+    let done = progress::watch(client, &id).await?;
+    eprintln!("{}", progress::summary(&done, None));
+    anyhow::ensure!(state_name(&done) == "succeeded", "the ST-IRL job {id} {}, so there is no reward to transfer: {}", state_name(&done), done.reason);
+    Ok(id)
+}
+
+/// The ST-IRL policy over its reward, then each variant's transfer policy
+/// (a transfer job that did not succeed may have no policy to draw).
+async fn draw_pictures(client: &mut Client, irl_job: &str, rows: &[Row], dir: &Path) -> anyhow::Result<Vec<Drawn>> {
+    let mut pictures = vec![picture(client, irl_job, true, &dir.join(format!("irl-{}.png", transfer::short_name(SOURCE_ENV)))).await?];
+    for row in rows {
         if row.transfer.state == "succeeded" {
-            pictures.push(picture(client, &row.transfer.job, false, &opt.output_dir.join(format!("transfer-{}.png", short(&row.env)))).await?);
+            pictures.push(picture(client, &row.transfer.job, false, &dir.join(format!("transfer-{}.png", transfer::short_name(&row.env)))).await?);
         } else {
             eprintln!("    no picture for {}: its transfer job {} {}", row.env, row.transfer.job, row.transfer.state);
         }
     }
-    Ok(Report { dataset: dataset.id, irl_job, rows: transferred.rows, pictures, all_succeeded: transferred.all_succeeded, wall_s: started.elapsed().as_secs_f64() })
-}
-
-/// `stirl/PointMazeIV-v0` → `PointMazeIV-v0`.
-fn short(env: &str) -> &str {
-    env.rsplit('/').next().unwrap_or(env)
+    Ok(pictures)
 }
 
 /// Rollouts of `job`'s best policy, over its learned reward for the irl job.
@@ -146,7 +179,10 @@ async fn picture(client: &mut Client, job: &str, reward_heatmap: bool, output: &
 
 /// What the demo prints at the end: the table, then the report and every picture.
 fn closing(report: &Report, json: &Path) -> String {
-    let mut out = format!("\nreward transfer from {SOURCE_ENV} (ST-IRL job {}, dataset {}) in {:.0} s\n", report.irl_job, report.dataset, report.wall_s);
+    let t = &report.timings;
+    let total = t.import_s + t.irl_s + t.transfer_s + t.pictures_s;
+    let mut out = format!("\nreward transfer from {SOURCE_ENV} (ST-IRL job {}, dataset {})\n", report.irl_job, report.dataset);
+    out += &format!("in {total:.0} s: import {:.0} s, ST-IRL {:.0} s, transfer {:.0} s, pictures {:.0} s\n", t.import_s, t.irl_s, t.transfer_s, t.pictures_s);
     out += &transfer::table(&report.rows);
     out += &format!("\nreport   {}\n", json.display());
     for p in &report.pictures {
@@ -167,7 +203,7 @@ mod tests {
         std::fs::write(&path, EXPERT_NPZ).unwrap();
         let states = stirl_server::store::dataset::import_states(&path, 4, SOURCE_ENV).unwrap();
         assert_eq!(states.dim(), (1, 100, 4));
-        // s_1, one step from the start (0.5, 0.1) with its ±0.02 noise: s_0 was dropped, and nothing else.
+        // s_1 is one step (under 0.025 at full speed) from the start (0.5, 0.1) ± 0.02.
         let (x, y) = (states[[0, 0, 0]] as f64, states[[0, 0, 1]] as f64);
         assert!((x - 0.5).abs() < 0.05 && (y - 0.1).abs() < 0.05, "s_1 = ({x}, {y})");
     }

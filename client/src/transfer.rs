@@ -22,11 +22,16 @@ pub struct EnvJobs {
     pub random: JobSpec,
 }
 
+/// An env id without its namespace: `stirl/PointMazeIV-v0` → `PointMazeIV-v0`.
+pub fn short_name(env: &str) -> &str {
+    env.rsplit('/').next().unwrap_or(env)
+}
+
 /// Derives the transfer job, the true-reward reference and the random reference
 /// for `env` from an `rl` base spec.
 pub fn plan(base: &JobSpec, reward: &str, env: &str) -> anyhow::Result<EnvJobs> {
     anyhow::ensure!(base.kind == "rl", "the base spec must be an rl job, not `{}`", base.kind);
-    let short = env.rsplit('/').next().unwrap_or(env);
+    let short = short_name(env);
     let true_reward = JobSpec { env: env.to_string(), reward: None, name: Some(format!("true-reward-{short}")), ..base.clone() };
     let transfer = JobSpec {
         name: Some(format!("transfer-{short}")),
