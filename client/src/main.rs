@@ -6,6 +6,7 @@ use anyhow::Context;
 use clap::{Parser, Subcommand};
 use std::path::PathBuf;
 use std::time::Instant;
+use stirl::embedded::{Embedded, LocalArgs};
 use stirl::{connect, grpc, progress, read_spec, state_name, Connection};
 use stirl_proto::v1::*;
 
@@ -25,14 +26,29 @@ enum Cmd {
     /// Run a job on this machine: server, N local workers, live progress, summary.
     Run {
         spec: PathBuf,
-        /// Local worker processes to start.
-        #[arg(long, default_value_t = 2)]
-        workers: usize,
+        #[command(flatten)]
+        local: LocalArgs,
         #[arg(long, env = "STIRL_DATA_DIR", default_value = "./stirl-data")]
         data_dir: PathBuf,
-        /// The worker executable.
-        #[arg(long, env = "STIRL_WORKER_CMD", default_value = "stirl-worker")]
-        worker_cmd: String,
+    },
+    /// The embedded PointMaze reward-transfer demo: ST-IRL on the shipped expert
+    /// trajectory, then SAC on the learned reward in the five maze variants
+    /// beside SAC on the true reward and a random policy; a table and pictures.
+    Demo {
+        #[command(flatten)]
+        local: LocalArgs,
+        /// Its own folder (not STIRL_DATA_DIR): an earlier demo's jobs may stay in it.
+        #[arg(long, default_value = "./stirl-demo")]
+        data_dir: PathBuf,
+        /// Where the PNGs and the JSON report go (default: DATA_DIR/demo).
+        #[arg(long)]
+        output_dir: Option<PathBuf>,
+        /// ST-IRL iterations (default: examples/demo/point_maze_st_irl.toml's).
+        #[arg(long)]
+        irl_iterations: Option<u32>,
+        /// Env steps of each transfer-phase learner (default: examples/demo/point_maze_transfer.toml's).
+        #[arg(long)]
+        transfer_steps: Option<u64>,
     },
     /// Submit a job spec (TOML).
     Submit {
@@ -194,7 +210,12 @@ async fn run(cli: Cli) -> anyhow::Result<i32> {
             server.shutdown().await;
             Ok(0)
         }
-        Cmd::Run { spec, workers, data_dir, worker_cmd } => run_embedded(&spec, workers, data_dir, &worker_cmd).await,
+        Cmd::Run { spec, local, data_dir } => run_embedded(&spec, &local, &data_dir).await,
+        Cmd::Demo { local, data_dir, output_dir, irl_iterations, transfer_steps } => {
+            let output_dir = output_dir.unwrap_or_else(|| data_dir.join("demo"));
+            let opt = stirl::demo::Options { irl_iterations, transfer_steps, output_dir: &output_dir };
+            stirl::demo::run(&data_dir, &local, opt).await
+        }
         Cmd::Submit { spec, watch } => {
             let spec = read_spec(&spec)?;
             let mut client = connect(&cli.conn).await?;
@@ -309,18 +330,12 @@ async fn run(cli: Cli) -> anyhow::Result<i32> {
             }
             let plans = envs.iter().map(|env| stirl::transfer::plan(&base, &reward, env)).collect::<anyhow::Result<Vec<_>>>()?;
             let mut client = connect(&cli.conn).await?;
-            let ids = stirl::transfer::submit(&mut client, &plans).await?;
-            for (p, [t, s, r]) in plans.iter().zip(&ids) {
-                eprintln!("{}: transfer {t}, true-reward SAC {s}, random {r}", p.env);
-            }
-            let all: Vec<String> = ids.iter().flatten().cloned().collect();
-            let jobs = stirl::transfer::wait_all(&mut client, &all).await?;
-            let rows = stirl::transfer::report(&mut client, &plans, &ids, &jobs).await?;
-            print!("{}", stirl::transfer::table(&rows));
+            let report = stirl::transfer::run(&mut client, &plans).await?;
+            print!("{}", stirl::transfer::table(&report.rows));
             if let Some(path) = json {
-                stirl_server::store::atomic::write_atomic(&path, serde_json::to_string_pretty(&rows)?.as_bytes()).with_context(|| format!("writing {}", path.display()))?;
+                stirl::write_json(&path, &report.rows)?;
             }
-            Ok(if jobs.values().all(|j| state_name(j) == "succeeded") { 0 } else { 1 })
+            Ok(if report.all_succeeded { 0 } else { 1 })
         }
         Cmd::Download { job, name, output } => {
             let mut client = connect(&cli.conn).await?;
@@ -333,36 +348,21 @@ async fn run(cli: Cli) -> anyhow::Result<i32> {
     }
 }
 
-async fn run_embedded(spec_path: &std::path::Path, workers: usize, data_dir: PathBuf, worker_cmd: &str) -> anyhow::Result<i32> {
-    anyhow::ensure!(workers >= 1, "--workers must be at least 1");
+async fn run_embedded(spec_path: &std::path::Path, local: &LocalArgs, data_dir: &std::path::Path) -> anyhow::Result<i32> {
     let spec = read_spec(spec_path)?;
     let started = Instant::now();
-    let args = stirl::embedded::server_args(data_dir.clone());
-    let security = args.security.clone();
-    let server = stirl_server::server::start(&args).await?;
-    let addr = server.grpc_addr.to_string();
-    eprintln!("embedded server on {addr} (metrics http://{}/metrics); starting {workers} workers", server.metrics_addr.map(|a| a.to_string()).unwrap_or_default());
-    let worker_token = security.worker_token.context("embedded mode has a worker token")?;
-    let mut local = stirl::embedded::LocalWorkers::spawn(worker_cmd, workers, &addr, &worker_token, &data_dir.join("logs"))?;
+    let embedded = Embedded::start(data_dir, local).await?;
     let result = async {
-        local.wait_connected(&server).await?;
-        let mut client = connect(&Connection::plain(addr.clone(), security.client_token.clone())).await?;
+        let mut client = embedded.client.clone();
         let job = grpc(client.submit_job(SubmitJobRequest { spec: Some(spec) }).await)?.job.context("server returned no job")?;
         eprintln!("job {} submitted; run folder {}", job.id, data_dir.join("runs").join(&job.id).display());
-        let id = job.id.clone();
-        let finished = tokio::select! {
-            r = progress::watch(&mut client, &id) => r?,
-            _ = stirl_server::server::termination_signal() => {
-                eprintln!("interrupted: cancelling job {id}");
-                let _ = client.cancel_job(CancelJobRequest { id: id.clone() }).await;
-                progress::watch(&mut client, &id).await?
-            }
-        };
-        anyhow::Ok(finished)
+        match embedded.interruptible(progress::watch(&mut client, &job.id)).await? {
+            Some(finished) => Ok(finished),
+            None => grpc(client.get_job(GetJobRequest { id: job.id }).await),
+        }
     }
     .await;
-    local.stop().await;
-    server.shutdown().await;
+    embedded.stop().await;
     let job = result?;
     println!("{}", progress::summary(&job, Some(started.elapsed())));
     println!("  run folder   {}", data_dir.join("runs").join(&job.id).display());
