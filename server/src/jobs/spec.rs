@@ -750,7 +750,7 @@ mod tests {
             }
         }
         // One per algorithm at f-IRL's MuJoCo settings, and the transfer example, at least.
-        for expected in ["hopper_st_irl.toml", "hopper_maxent_irl.toml", "hopper_f_irl.toml", "hopper_gail.toml", "hopper_f_max_rkl.toml", "ant_st_irl.toml", "point_maze_iv.toml"] {
+        for expected in ["hopper_st_irl.toml", "hopper_maxent_irl.toml", "hopper_f_irl.toml", "hopper_gail.toml", "hopper_f_max_rkl.toml", "ant_st_irl.toml", "point_maze_iv.toml", "ant_expert.toml", "ant.toml", "ant_broken.toml"] {
             assert!(seen.iter().any(|c| c == expected), "{expected} missing from {seen:?}");
         }
     }
