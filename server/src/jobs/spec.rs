@@ -453,7 +453,7 @@ fn resolve_sac(s: &SacSpec, for_irl: bool, adversarial: bool) -> Result<SacSetti
         buffer_size,
         gamma: in_range("sac.gamma", s.gamma.unwrap_or(0.99), "[0, 1)", |v| (0.0..1.0).contains(&v))?,
         tau: in_range("sac.tau", s.tau.unwrap_or(0.005), "(0, 1]", |v| v > 0.0 && v <= 1.0)?,
-        alpha: s.alpha.or(for_irl.then_some(0.2)).map(|a| positive_real("sac.alpha", a)).transpose()?,
+        alpha: resolve_alpha(s, for_irl)?,
         initial_alpha: positive_real("sac.initial_alpha", s.initial_alpha.unwrap_or(1.0))?,
         target_entropy: s.target_entropy.map(|t| finite("sac.target_entropy", t)).transpose()?,
         learning_starts: s.learning_starts.unwrap_or(match (for_irl, adversarial) {
@@ -465,6 +465,17 @@ fn resolve_sac(s: &SacSpec, for_irl: bool, adversarial: bool) -> Result<SacSetti
         rate_tolerance: s.rate_tolerance.unwrap_or(1_000),
         push_every: positive("sac.push_every", s.push_every.unwrap_or(100) as u64)? as u32,
     })
+}
+
+/// `Some(α)` for a fixed entropy coefficient, `None` for automatic tuning: rl jobs
+/// tune by default, irl jobs fix α = 0.2 unless `auto_alpha = true`.
+fn resolve_alpha(s: &SacSpec, for_irl: bool) -> Result<Option<f64>, SpecError> {
+    match (s.alpha, s.auto_alpha) {
+        (Some(a), Some(true)) => Err(bad("sac.alpha", format!("a fixed α = {a} conflicts with sac.auto_alpha = true"))),
+        (None, Some(false)) if !for_irl => Err(bad("sac.auto_alpha", "false needs a fixed sac.alpha")),
+        (None, Some(true)) => Ok(None),
+        (alpha, _) => alpha.or(for_irl.then_some(0.2)).map(|a| positive_real("sac.alpha", a)).transpose(),
+    }
 }
 
 fn resolve_rollout(r: &RolloutSpec) -> Result<RolloutSettings, SpecError> {
@@ -595,6 +606,7 @@ impl From<&ResolvedSpec> for JobSpec {
                 update_to_data: Some(s.sac.update_to_data),
                 rate_tolerance: Some(s.sac.rate_tolerance),
                 push_every: Some(s.sac.push_every),
+                auto_alpha: Some(s.sac.alpha.is_none()),
             }),
             rollout: Some(RolloutSpec {
                 envs_per_worker: Some(s.rollout.envs_per_worker),
@@ -646,6 +658,21 @@ mod tests {
     }
 
     #[test]
+    fn alpha_is_automatic_for_rl_and_fixed_for_irl_unless_asked() {
+        let irl = "kind = \"irl\"\nenv = \"Hopper-v5\"\ndataset = \"d\"\nhorizon = 1000\n";
+        let alpha = |text: &str| resolve_offline(&spec(text)).map(|s| s.sac.alpha);
+        assert_eq!(alpha("kind = \"rl\"\nenv = \"Hopper-v5\"").unwrap(), None);
+        assert_eq!(alpha(irl).unwrap(), Some(0.2));
+        assert_eq!(alpha(&format!("{irl}[sac]\nauto_alpha = true")).unwrap(), None);
+        assert_eq!(alpha(&format!("{irl}[sac]\nauto_alpha = false")).unwrap(), Some(0.2));
+        assert_eq!(alpha("kind = \"rl\"\nenv = \"Hopper-v5\"\n[sac]\nalpha = 0.1\nauto_alpha = false").unwrap(), Some(0.1));
+        let err = alpha(&format!("{irl}[sac]\nalpha = 0.1\nauto_alpha = true")).unwrap_err();
+        assert_eq!((err.field.as_str(), err.problem.as_str()), ("sac.alpha", "a fixed α = 0.1 conflicts with sac.auto_alpha = true"));
+        let err = alpha("kind = \"rl\"\nenv = \"Hopper-v5\"\n[sac]\nauto_alpha = false").unwrap_err();
+        assert_eq!((err.field.as_str(), err.problem.as_str()), ("sac.auto_alpha", "false needs a fixed sac.alpha"));
+    }
+
+    #[test]
     fn resolving_the_echoed_spec_is_idempotent() {
         // A restarted server re-resolves the stored echo, so every kind must survive it.
         let irl = "kind = \"irl\"\nenv = \"Hopper-v5\"\ndataset = \"d\"\nhorizon = 1000\n";
@@ -657,6 +684,7 @@ mod tests {
             format!("{irl}algorithm = \"f-irl\"\n[irl]\ndivergence = \"js\""),
             format!("{irl}algorithm = \"gail\"\ntotal_env_steps = 20000"),
             format!("{irl}algorithm = \"f-max-rkl\""),
+            format!("{irl}algorithm = \"st-irl\"\n[sac]\nauto_alpha = true"),
         ] {
             // Offline, the expert return is NaN (no dataset), which never equals itself.
             let offline = |spec: &JobSpec| {
