@@ -8,6 +8,7 @@ use super::nets::{ResNet, RewardNet, OUTPUT_CLAMP};
 use super::wasserstein::{clip_weights, critic_loss, gradient_penalty};
 use crate::jobs::spec::{Algorithm, Constraint, IrlSettings, RewardSource};
 use crate::learn::optim::{copy_named, OptimConfig, Optimizer, Rule};
+use crate::metrics::timing::timed;
 use rand::seq::index::sample;
 use rand::Rng;
 use tch::{nn, Device, Kind, Tensor};
@@ -20,6 +21,13 @@ pub struct IrlLosses {
     /// Critic or discriminator loss of the last fitting step.
     pub critic: Option<f64>,
     pub reward: f64,
+}
+
+/// Wall-clock seconds of one `iterate`: the critic fit (with `W_est`), then the reward steps.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct IrlTimes {
+    pub critic_s: f64,
+    pub reward_s: f64,
 }
 
 pub struct IrlTrainer {
@@ -77,20 +85,24 @@ impl IrlTrainer {
     }
 
     /// One IRL iteration on this iteration's agent states `[N, T, d]`.
-    pub fn iterate(&mut self, agent: &Tensor, rng: &mut impl Rng) -> IrlLosses {
+    pub fn iterate(&mut self, agent: &Tensor, rng: &mut impl Rng) -> (IrlLosses, IrlTimes) {
         let agent = agent.to_device(self.device);
         let mut losses = IrlLosses::default();
-        if self.settings.algorithm != Algorithm::MaxEntIrl {
-            losses.critic = Some(self.fit_critic(&agent.flatten(0, 1), rng));
-        }
-        if self.settings.algorithm == Algorithm::StIrl {
-            let w = tch::no_grad(|| -critic_loss(&self.critic.forward(&agent), &self.critic.forward(&self.expert)));
-            losses.wasserstein = Some(f64::try_from(w).unwrap_or(f64::NAN));
-        }
-        for _ in 0..self.settings.reward_steps_per_iter {
-            losses.reward = self.reward_step(&agent, rng);
-        }
-        losses
+        let ((), critic_s) = timed(|| {
+            if self.settings.algorithm != Algorithm::MaxEntIrl {
+                losses.critic = Some(self.fit_critic(&agent.flatten(0, 1), rng));
+            }
+            if self.settings.algorithm == Algorithm::StIrl {
+                let w = tch::no_grad(|| -critic_loss(&self.critic.forward(&agent), &self.critic.forward(&self.expert)));
+                losses.wasserstein = Some(f64::try_from(w).unwrap_or(f64::NAN));
+            }
+        });
+        let ((), reward_s) = timed(|| {
+            for _ in 0..self.settings.reward_steps_per_iter {
+                losses.reward = self.reward_step(&agent, rng);
+            }
+        });
+        (losses, IrlTimes { critic_s, reward_s })
     }
 
     fn rows(&self, states: &Tensor, n: usize, rng: &mut impl Rng) -> Tensor {

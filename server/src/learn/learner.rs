@@ -14,6 +14,7 @@ use crate::jobs::service::Service;
 use crate::jobs::spec::parse_device;
 use crate::jobs::state::JobState;
 use crate::metrics::run_log::RunLog;
+use crate::metrics::timing::timed;
 use crate::store::checkpoint::{self, Manifest, RewardManifest};
 use rand::SeedableRng;
 use std::collections::VecDeque;
@@ -85,8 +86,8 @@ struct Learner<'a> {
     best_eval: Option<((f64, f64), String)>,
     last_eval: Option<f64>,
     last_success_rate: Option<f64>,
-    /// Evaluations out on workers: policy version → (env step, its actor weights).
-    evals_out: std::collections::HashMap<u64, (u64, Option<Arc<Vec<u8>>>)>,
+    /// Evaluations out on workers: policy version → (env step, its actor weights, when requested).
+    evals_out: std::collections::HashMap<u64, (u64, Option<Arc<Vec<u8>>>, Instant)>,
     recent_returns: VecDeque<f64>,
     lags: Vec<u64>,
     last_losses: Losses,
@@ -110,6 +111,24 @@ struct IrlRun {
     awaiting: Option<u64>,
     episodes: Vec<EpisodeData>,
     last: IrlLosses,
+    clock: IterationClock,
+}
+
+/// Wall-clock time of the current IRL iteration's phases, logged as `time/*` when it
+/// ends. Not saved in checkpoints: after a resume the first iteration counts from the restart.
+struct IterationClock {
+    /// When the iteration began: the previous one's end, or the learner's start.
+    started: Instant,
+    /// Seconds spent inside SAC updates in this iteration.
+    sac_updates_s: f64,
+    /// When the agent trajectories were requested (the end of the SAC phase).
+    rollouts_from: Option<Instant>,
+}
+
+impl IterationClock {
+    fn start() -> Self {
+        Self { started: Instant::now(), sac_updates_s: 0.0, rollouts_from: None }
+    }
 }
 
 impl<'a> Learner<'a> {
@@ -140,7 +159,7 @@ impl<'a> Learner<'a> {
         let (irl, adversarial) = match (&spec.irl, expert) {
             (Some(settings), Some(expert)) if settings.algorithm.is_adversarial() => (None, Some(AdversarialTrainer::new(settings, &expert, device))),
             (Some(settings), Some(expert)) => {
-                let run = IrlRun { trainer: IrlTrainer::new(settings.clone(), expert, device), iteration: 0, awaiting: None, episodes: Vec::new(), last: IrlLosses::default() };
+                let run = IrlRun { trainer: IrlTrainer::new(settings.clone(), expert, device), iteration: 0, awaiting: None, episodes: Vec::new(), last: IrlLosses::default(), clock: IterationClock::start() };
                 (Some(run), None)
             }
             _ => (None, None),
@@ -323,7 +342,11 @@ impl<'a> Learner<'a> {
             (None, None, Some(reward)) => reward.score(&batch.obs),
             (None, None, None) => batch.rewards.shallow_clone(),
         };
-        self.last_losses = self.sac.update(&batch, &rewards);
+        let (losses, update_s) = timed(|| self.sac.update(&batch, &rewards));
+        self.last_losses = losses;
+        if let Some(irl) = self.irl.as_mut() {
+            irl.clock.sac_updates_s += update_s;
+        }
         self.updates += 1;
         self.job.counters.updates.store(self.updates, Ordering::Relaxed);
         if !self.last_losses.qf.is_finite() || !self.last_losses.actor.is_finite() {
@@ -373,7 +396,7 @@ impl<'a> Learner<'a> {
     fn request_eval(&mut self, policy_version: u64) {
         let policy = self.job.policy.borrow().clone();
         let weights = (policy.version == policy_version).then_some(policy.weights);
-        self.evals_out.insert(policy_version, (self.steps, weights));
+        self.evals_out.insert(policy_version, (self.steps, weights, Instant::now()));
         self.request_rollout(policy_version, self.job.spec.eval.episodes, RolloutKind::Eval);
     }
 
@@ -401,6 +424,7 @@ impl<'a> Learner<'a> {
             self.request_trajectories(v, n, false);
             if let Some(irl) = self.irl.as_mut() {
                 irl.awaiting = Some(v);
+                irl.clock.rollouts_from = Some(Instant::now());
             }
         }
         Ok(())
@@ -426,10 +450,24 @@ impl<'a> Learner<'a> {
         let agent = Tensor::from_slice(&states).view([n, t, d]);
         irl.episodes.clear();
         irl.awaiting = None;
-        irl.last = irl.trainer.iterate(&agent, &mut self.rng);
+        let rollouts_to = Instant::now();
+        let (last, times) = irl.trainer.iterate(&agent, &mut self.rng);
+        irl.last = last;
         irl.iteration += 1;
-        let (iteration, last) = (irl.iteration, irl.last);
+        let iteration = irl.iteration;
+        let clock = std::mem::replace(&mut irl.clock, IterationClock::start());
         self.log.scalar("irl/iteration", self.steps, iteration as f64).map_err(io)?;
+        let sac_to = clock.rollouts_from.unwrap_or(rollouts_to);
+        for (tag, seconds) in [
+            ("time/iteration_s", clock.started.elapsed().as_secs_f64()),
+            ("time/sac_phase_s", sac_to.saturating_duration_since(clock.started).as_secs_f64()),
+            ("time/sac_updates_s", clock.sac_updates_s),
+            ("time/rollouts_s", rollouts_to.saturating_duration_since(sac_to).as_secs_f64()),
+            ("time/critic_s", times.critic_s),
+            ("time/reward_s", times.reward_s),
+        ] {
+            self.log.scalar(tag, self.steps, seconds).map_err(io)?;
+        }
         if let Some(w) = last.wasserstein {
             self.log.scalar("irl/wasserstein", self.steps, w).map_err(io)?;
         }
@@ -456,13 +494,19 @@ impl<'a> Learner<'a> {
     fn on_eval(&mut self, e: EvalOutcome) -> Result<bool, String> {
         // Logged at the env step the evaluated policy was taken at, and checkpointed
         // with that policy: training goes on while the workers evaluate.
-        let (step, evaluated) = self.evals_out.remove(&e.policy_version).unwrap_or((self.steps, None));
+        let (step, evaluated, requested) = match self.evals_out.remove(&e.policy_version) {
+            Some((step, weights, at)) => (step, weights, Some(at)),
+            None => (self.steps, None, None),
+        };
         let n = e.returns.len().max(1) as f64;
         let mean = e.returns.iter().sum::<f64>() / n;
         let std = (e.returns.iter().map(|r| (r - mean).powi(2)).sum::<f64>() / n).sqrt();
         self.log.scalar("eval/return", step, mean).map_err(io)?;
         self.log.scalar("eval/return_std", step, std).map_err(io)?;
         self.log.scalar("eval/length", step, e.lengths.iter().map(|&l| l as f64).sum::<f64>() / n).map_err(io)?;
+        if let Some(at) = requested {
+            self.log.scalar("time/eval_s", step, at.elapsed().as_secs_f64()).map_err(io)?;
+        }
         if !e.successes.is_empty() {
             let rate = e.successes.iter().filter(|&&s| s).count() as f64 / e.successes.len() as f64;
             self.log.scalar("eval/success_rate", step, rate).map_err(io)?;

@@ -5,3 +5,4 @@ pub mod jsonl;
 pub mod prometheus;
 pub mod run_log;
 pub mod tensorboard;
+pub mod timing;
