@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Creates .bench-venv at the repository root with Stable-Baselines3 2.9 and
-# gymnasium[mujoco], for the comparison in bench/learner.sh.
+# gymnasium[mujoco], for the comparisons in bench/learner.sh and bench/irl_iteration.sh.
 #
 # torch is installed the lean CPU way: the torch wheel with --no-deps plus the two
 # small CUDA runtime wheels libtorch_cpu links against. That is enough for the Rust
