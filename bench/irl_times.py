@@ -39,7 +39,8 @@ def mean(rows: list[dict[str, float]]) -> dict[str, float]:
 
 
 def main() -> int:
-    rows = [json.loads(l) for l in open(sys.argv[1]) if l.strip()]
+    with open(sys.argv[1]) as f:
+        rows = [json.loads(text) for text in f if text.strip()]
     # Every time/* row but eval_s is logged at the env step its iteration ended at;
     # eval_s at the step of the policy evaluated, which is the same step.
     ends = [r["step"] for r in rows if r["tag"] == "time/iteration_s"]
