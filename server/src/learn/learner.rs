@@ -86,8 +86,8 @@ struct Learner<'a> {
     best_eval: Option<((f64, f64), String)>,
     last_eval: Option<f64>,
     last_success_rate: Option<f64>,
-    /// Evaluations out on workers: policy version → (env step, its actor weights, when requested).
-    evals_out: std::collections::HashMap<u64, (u64, Option<Arc<Vec<u8>>>, Instant)>,
+    /// Evaluations out on workers, by policy version.
+    evals_out: std::collections::HashMap<u64, EvalOut>,
     recent_returns: VecDeque<f64>,
     lags: Vec<u64>,
     last_losses: Losses,
@@ -101,6 +101,15 @@ struct Learner<'a> {
     random_returns: Vec<f64>,
     /// Transfer jobs: the frozen learned reward SAC trains on instead of the env's.
     frozen_reward: Option<FrozenReward>,
+}
+
+/// An evaluation out on the workers.
+struct EvalOut {
+    /// The env step its policy was taken at.
+    step: u64,
+    /// Its actor weights, when they are still the latest pushed.
+    weights: Option<Arc<Vec<u8>>>,
+    requested: Instant,
 }
 
 /// The IRL outer loop's state (ALGORITHMS.md §4).
@@ -396,7 +405,7 @@ impl<'a> Learner<'a> {
     fn request_eval(&mut self, policy_version: u64) {
         let policy = self.job.policy.borrow().clone();
         let weights = (policy.version == policy_version).then_some(policy.weights);
-        self.evals_out.insert(policy_version, (self.steps, weights, Instant::now()));
+        self.evals_out.insert(policy_version, EvalOut { step: self.steps, weights, requested: Instant::now() });
         self.request_rollout(policy_version, self.job.spec.eval.episodes, RolloutKind::Eval);
     }
 
@@ -494,18 +503,16 @@ impl<'a> Learner<'a> {
     fn on_eval(&mut self, e: EvalOutcome) -> Result<bool, String> {
         // Logged at the env step the evaluated policy was taken at, and checkpointed
         // with that policy: training goes on while the workers evaluate.
-        let (step, evaluated, requested) = match self.evals_out.remove(&e.policy_version) {
-            Some((step, weights, at)) => (step, weights, Some(at)),
-            None => (self.steps, None, None),
-        };
+        let out = self.evals_out.remove(&e.policy_version);
+        let step = out.as_ref().map_or(self.steps, |o| o.step);
         let n = e.returns.len().max(1) as f64;
         let mean = e.returns.iter().sum::<f64>() / n;
         let std = (e.returns.iter().map(|r| (r - mean).powi(2)).sum::<f64>() / n).sqrt();
         self.log.scalar("eval/return", step, mean).map_err(io)?;
         self.log.scalar("eval/return_std", step, std).map_err(io)?;
         self.log.scalar("eval/length", step, e.lengths.iter().map(|&l| l as f64).sum::<f64>() / n).map_err(io)?;
-        if let Some(at) = requested {
-            self.log.scalar("time/eval_s", step, at.elapsed().as_secs_f64()).map_err(io)?;
+        if let Some(o) = &out {
+            self.log.scalar("time/eval_s", step, o.requested.elapsed().as_secs_f64()).map_err(io)?;
         }
         if !e.successes.is_empty() {
             let rate = e.successes.iter().filter(|&&s| s).count() as f64 / e.successes.len() as f64;
@@ -526,7 +533,7 @@ impl<'a> Learner<'a> {
         }
         tracing::info!(job = %self.job.id, env_steps = step, policy = e.policy_version, "eval return {mean:.1} ± {std:.1}");
         self.last_eval = Some(mean);
-        self.checkpoint(Some((mean, evaluated)))?;
+        self.checkpoint(Some((mean, out.and_then(|o| o.weights))))?;
         let is_final = self.final_version.is_some_and(|v| e.policy_version >= v);
         self.publish().map_err(io)?;
         Ok(is_final)
