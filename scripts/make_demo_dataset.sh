@@ -21,16 +21,13 @@ DATA_DIR="${1:-$(mktemp -d -t stirl-demo-dataset.XXXXXX)}"
 mkdir -p "$DATA_DIR"
 echo "make_demo_dataset: data folder $DATA_DIR" >&2
 
-# The first line of `stirl run`'s summary is "job <id> (<name>) <state> ...".
-run_job() { "$STIRL" run "$1" --workers 2 --data-dir "$DATA_DIR" | tee "$DATA_DIR/$2.out" >&2; }
-job_id() { awk '/^job /{print $2; exit}' "$DATA_DIR/$1.out"; }
+source scripts/lib/jobs.sh
 
 run_job examples/sac/point_maze_expert.toml expert
 expert=$(job_id expert)
 sed "s/EXPERT_JOB_ID/$expert/" examples/collect/point_maze.toml >"$DATA_DIR/collect.toml"
 run_job "$DATA_DIR/collect.toml" collect
-dataset=$(sed -n 's/.*wrote dataset \(d-[0-9a-f]*\).*/\1/p' "$DATA_DIR/collect.out" | head -n1)
-[ -n "$dataset" ] || { echo "make_demo_dataset: the collect job named no dataset" >&2; exit 1; }
+dataset=$(dataset_id collect)
 
 python - "$DATA_DIR" "$expert" "$dataset" "$OUT" <<'EOF'
 import json, sys

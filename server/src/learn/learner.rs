@@ -13,6 +13,7 @@ use crate::jobs::runtime::{lock, DecodedBatch, EnvInfo, EpisodeData, EvalOutcome
 use crate::jobs::service::Service;
 use crate::jobs::spec::parse_device;
 use crate::jobs::state::JobState;
+use crate::metrics::rate::RateMeter;
 use crate::metrics::run_log::RunLog;
 use crate::metrics::timing::timed;
 use crate::store::checkpoint::{self, Manifest, RewardManifest};
@@ -29,6 +30,8 @@ use tch::Tensor;
 const LOSS_EVERY: u64 = 100;
 /// Publish progress to watchers and Prometheus this often.
 const PUBLISH_EVERY: Duration = Duration::from_millis(500);
+/// Published rates (env steps/s, updates/s) are averaged over this trailing window.
+const RATE_WINDOW: Duration = Duration::from_secs(5);
 /// Keep this many checkpoints besides the best one.
 const KEEP_CHECKPOINTS: usize = 3;
 
@@ -91,7 +94,9 @@ struct Learner<'a> {
     recent_returns: VecDeque<f64>,
     lags: Vec<u64>,
     last_losses: Losses,
-    window: (Instant, u64, u64),
+    rates: RateMeter,
+    /// Env steps and updates already added to the Prometheus counters.
+    published: (u64, u64),
     last_publish: Instant,
     irl: Option<IrlRun>,
     /// f-MAX-RKL and GAIL: the discriminator trained beside SAC, and its last loss.
@@ -203,7 +208,8 @@ impl<'a> Learner<'a> {
             recent_returns: VecDeque::new(),
             lags: Vec::new(),
             last_losses: Losses::default(),
-            window: (Instant::now(), 0, 0),
+            rates: RateMeter::new(RATE_WINDOW),
+            published: (0, 0),
             last_publish: Instant::now(),
             irl,
             adversarial,
@@ -634,11 +640,8 @@ impl<'a> Learner<'a> {
     }
 
     fn publish(&mut self) -> std::io::Result<()> {
-        let (since, steps0, updates0) = self.window;
-        let dt = since.elapsed().as_secs_f64().max(1e-9);
-        let updates_per_s = (self.updates - updates0) as f64 / dt;
-        let env_steps_per_s = (self.steps - steps0) as f64 / dt;
-        self.window = (Instant::now(), self.steps, self.updates);
+        let (env_steps_per_s, updates_per_s) = self.rates.observe(Instant::now(), self.steps, self.updates);
+        let (steps0, updates0) = std::mem::replace(&mut self.published, (self.steps, self.updates));
         self.last_publish = Instant::now();
 
         let workers = {

@@ -3,6 +3,7 @@
 
 pub mod jsonl;
 pub mod prometheus;
+pub mod rate;
 pub mod run_log;
 pub mod tensorboard;
 pub mod timing;
