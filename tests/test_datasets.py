@@ -21,8 +21,11 @@ def test_import_checks_width_nan_and_emptiness_and_stores_nothing_on_error(serve
     assert stored.shape == (3, 100, 4) and stored.dtype == np.float32
 
     packed = tmp_path / "states.npz"
-    np.savez(packed, obs=np.zeros((2, 50, 4), np.float32))
-    assert cli(server, "datasets", "import", str(packed), "--env", "stirl/PointMaze-v0").returncode == 0
+    np.savez(packed, obs=np.zeros((2, 50, 4), np.float32), returns=np.array([-20.0, -30.0]))
+    out = cli(server, "datasets", "import", str(packed), "--env", "stirl/PointMaze-v0")
+    assert out.returncode == 0, out.stderr
+    shown = cli(server, "datasets", "show", out.stdout.split()[0]).stdout
+    assert "mean return  -25.00" in shown, shown
 
     before = sorted(p.name for p in (server.data_dir / "datasets").iterdir())
     wide = tmp_path / "wide.npy"
@@ -33,10 +36,16 @@ def test_import_checks_width_nan_and_emptiness_and_stores_nothing_on_error(serve
     np.save(nan, bad)
     empty = tmp_path / "empty.npy"
     np.save(empty, np.zeros((0, 10, 4), np.float32))
+    short_returns = tmp_path / "short_returns.npz"
+    np.savez(short_returns, obs=np.zeros((2, 10, 4), np.float32), returns=np.array([-20.0]))
+    nan_returns = tmp_path / "nan_returns.npz"
+    np.savez(nan_returns, obs=np.zeros((2, 10, 4), np.float32), returns=np.array([-20.0, np.nan]))
     for path, env, message in [
         (wide, "stirl/PointMaze-v0", "invalid dataset: dataset observation width 5 does not match stirl/PointMaze-v0's obs_dim 4"),
         (nan, "stirl/PointMaze-v0", "invalid dataset: dataset holds a non-finite value (NaN or inf) in `obs` at episode 1, step 7"),
         (empty, "stirl/PointMaze-v0", "invalid dataset: dataset is empty: `obs` holds no values"),
+        (short_returns, "stirl/PointMaze-v0", "invalid dataset: dataset array `returns` has the wrong shape: 1 values for 2 episodes of `obs`"),
+        (nan_returns, "stirl/PointMaze-v0", "invalid dataset: dataset array `returns` has the wrong shape: episode 1's return is NaN or inf"),
         (good, "NoSuchEnv-v0", "env: no connected worker can make `NoSuchEnv-v0`"),
     ]:
         out = cli(server, "datasets", "import", str(path), "--env", env)

@@ -38,6 +38,8 @@ def collect_dataset(server, tmp_path, expert_id: str) -> str:
     collect_spec.write_text((EXAMPLES / "collect" / "point_maze.toml").read_text().replace("EXPERT_JOB_ID", expert_id))
     collected = wait_final(server, submit(server, collect_spec), 120)
     assert collected.state == jobs_pb2.JOB_STATE_SUCCEEDED, collected.reason
+    # Progress counts the episodes' env steps (1 x 100), not the spec's nominal RL budget.
+    assert (collected.progress.env_steps, collected.progress.total_env_steps) == (100, 100), collected.progress
     return collected.reason.removeprefix("wrote dataset ")
 
 

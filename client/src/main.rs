@@ -166,7 +166,8 @@ enum DatasetsCmd {
     List,
     /// Show one dataset's metadata and per-episode returns.
     Show { id: String },
-    /// Register (N, T, d) expert states from a .npy or .npz file (key `obs`).
+    /// Register (N, T, d) expert states from a .npy or .npz file (key `obs`; an .npz may add
+    /// the episodes' true returns as `returns` (N,), for IRL's expert ratio and normalized score).
     Import {
         file: PathBuf,
         /// The env the states come from; their width must match its observations.

@@ -311,6 +311,11 @@ impl Service {
     }
 
     /// Records progress and sends an event to the job's watchers.
+    /// How many connected workers are collecting for `job_id` now.
+    pub fn workers_on(&self, job_id: &str) -> u32 {
+        lock(&self.pool).workers.values().filter(|w| w.collect.as_ref().is_some_and(|c| c.job_id == job_id)).count() as u32
+    }
+
     pub fn publish(&self, job: &JobRuntime, progress: Progress, metrics: Vec<stirl_proto::v1::MetricPoint>, best_eval: Option<f64>) {
         if let Err(e) = self.registry.set_progress(&job.id, &progress, best_eval) {
             tracing::warn!(job = %job.id, "cannot record progress: {e}");
@@ -361,10 +366,11 @@ impl Service {
         std::fs::create_dir_all(&dir)?;
         let tmp = tempfile_path(&dir, &ext);
         std::fs::write(&tmp, data)?;
-        let states = dataset::import_states(&tmp, info.obs_dim, env);
+        let imported = dataset::import_states(&tmp, info.obs_dim, env).and_then(|states| Ok((dataset::import_returns(&tmp, states.dim().0)?, states)));
         let _ = std::fs::remove_file(&tmp);
-        let states = states.map_err(|e| ServiceError::InvalidDataset(e.to_string()))?;
+        let (returns, states) = imported.map_err(|e| ServiceError::InvalidDataset(e.to_string()))?;
         let (n, t, _) = states.dim();
+        let mean_return = returns.as_ref().map(|r| r.iter().sum::<f64>() / r.len() as f64);
         let meta = dataset::DatasetMeta {
             id: format!("d-{}", &uuid::Uuid::new_v4().simple().to_string()[..10]),
             env: env.to_string(),
@@ -372,8 +378,8 @@ impl Service {
             episodes: n as u32,
             obs_dim: info.obs_dim,
             act_dim: 0,
-            returns: vec![],
-            mean_return: None,
+            returns: returns.unwrap_or_default(),
+            mean_return,
             source: format!("imported from {file_name}"),
             seed: None,
             state_only: true,

@@ -11,6 +11,7 @@ use ndarray::{Array1, Array2, Array3};
 use std::path::PathBuf;
 use std::sync::mpsc::Receiver;
 use std::sync::Arc;
+use stirl_proto::v1::Progress;
 
 pub fn spawn(service: Arc<Service>, job: Arc<JobRuntime>, env: EnvInfo, rx: Receiver<LearnerMsg>) -> std::thread::JoinHandle<()> {
     std::thread::Builder::new()
@@ -57,6 +58,21 @@ fn push_checkpoint(service: &Service, job: &JobRuntime, c: &CollectSettings, sou
     Ok(format!("job {source} checkpoint {folder} ({})", if c.deterministic { "deterministic" } else { "stochastic" }))
 }
 
+/// Progress in env steps of the episodes asked for (`episodes × horizon`), so that
+/// `stirl watch` counts a collect job's real work, not the spec's nominal RL budget.
+fn publish_progress(service: &Service, job: &JobRuntime, done: &[EpisodeData], episodes: u32, horizon: u32) {
+    let returns = done.iter().map(|e| e.episode_return);
+    let progress = Progress {
+        env_steps: done.len() as u64 * horizon as u64,
+        total_env_steps: episodes as u64 * horizon as u64,
+        episodic_return: (!done.is_empty()).then(|| returns.sum::<f64>() / done.len() as f64),
+        workers: service.workers_on(&job.id),
+        policy_version: job.policy.borrow().version,
+        ..Progress::default()
+    };
+    service.publish(job, progress, Vec::new(), None);
+}
+
 fn run(service: &Service, job: &JobRuntime, env: &EnvInfo, rx: &Receiver<LearnerMsg>) -> Result<CollectEnd, String> {
     let c = job.spec.collect.clone().ok_or("collect settings missing")?;
     let horizon = match (job.spec.horizon, env.max_episode_steps) {
@@ -73,9 +89,13 @@ fn run(service: &Service, job: &JobRuntime, env: &EnvInfo, rx: &Receiver<Learner
     service.wake.notify_one();
 
     let mut episodes: Vec<EpisodeData> = Vec::new();
+    publish_progress(service, job, &episodes, c.episodes, horizon);
     while episodes.len() < c.episodes as usize {
         match rx.recv().map_err(|_| "the server dropped the job".to_string())? {
-            LearnerMsg::Episode(e) => episodes.push(e),
+            LearnerMsg::Episode(e) => {
+                episodes.push(e);
+                publish_progress(service, job, &episodes, c.episodes, horizon);
+            }
             LearnerMsg::Cancel => return Ok(CollectEnd::Cancelled),
             // Left `running`: the next server start rolls the episodes out again.
             LearnerMsg::Shutdown => return Ok(CollectEnd::Interrupted),

@@ -644,10 +644,7 @@ impl<'a> Learner<'a> {
         let (steps0, updates0) = std::mem::replace(&mut self.published, (self.steps, self.updates));
         self.last_publish = Instant::now();
 
-        let workers = {
-            let pool = lock(&self.service.pool);
-            pool.workers.values().filter(|w| w.collect.as_ref().is_some_and(|c| c.job_id == self.job.id)).count() as u32
-        };
+        let workers = self.service.workers_on(&self.job.id);
         self.log.scalar("perf/updates_per_s", self.steps, updates_per_s)?;
         self.log.scalar("perf/env_steps_per_s", self.steps, env_steps_per_s)?;
         self.log.scalar("workers/connected", self.steps, workers as f64)?;

@@ -179,6 +179,32 @@ pub fn import_states(path: &Path, obs_dim: u32, env: &str) -> Result<Array3<f32>
     Ok(states)
 }
 
+/// Reads the optional per-episode true returns `(N,)` of an imported `.npz` (key
+/// `returns`), so that IRL jobs on the data can score against the demonstrations
+/// (`eval/expert_ratio`, `eval/normalized_score`). A `.npy` holds states only.
+pub fn import_returns(path: &Path, episodes: usize) -> Result<Option<Vec<f64>>, DatasetError> {
+    if !path.extension().is_some_and(|e| e == "npz") {
+        return Ok(None);
+    }
+    let file_bytes = std::fs::metadata(path)?.len();
+    let mut r = NpzReader::new(std::fs::File::open(path)?).map_err(npz)?;
+    if !r.names().map_err(npz)?.iter().any(|n| n == "returns") {
+        return Ok(None);
+    }
+    check_declared(r.by_name::<ndarray::OwnedRepr<HeaderOnly>, ndarray::Ix1>("returns"), file_bytes, "returns")?;
+    let returns: Array1<f64> = r
+        .by_name::<ndarray::OwnedRepr<f64>, ndarray::Ix1>("returns")
+        .or_else(|_| r.by_name::<ndarray::OwnedRepr<f32>, ndarray::Ix1>("returns").map(|a| a.mapv(f64::from)))
+        .map_err(|e| DatasetError::Shape("returns".into(), format!("expected a float (N,) array: {e}")))?;
+    if returns.len() != episodes {
+        return Err(DatasetError::Shape("returns".into(), format!("{} values for {episodes} episodes of `obs`", returns.len())));
+    }
+    if let Some(episode) = returns.iter().position(|v| !v.is_finite()) {
+        return Err(DatasetError::Shape("returns".into(), format!("episode {episode}'s return is NaN or inf")));
+    }
+    Ok(Some(returns.to_vec()))
+}
+
 pub fn check_states(states: &Array3<f32>, obs_dim: u32, env: &str) -> Result<(), DatasetError> {
     let (n, t, d) = states.dim();
     if n == 0 || t == 0 {
@@ -262,6 +288,29 @@ mod tests {
         let empty = Array3::<f32>::zeros((0, 3, 4));
         ndarray_npy::WriteNpyExt::write_npy(&empty, std::fs::File::create(&p).unwrap()).unwrap();
         assert!(matches!(import_states(&p, 4, "E"), Err(DatasetError::Empty(_))));
+    }
+
+    #[test]
+    fn imported_returns_are_optional_and_checked() {
+        let dir = tempfile::tempdir().unwrap();
+        let z = dir.path().join("x.npz");
+        let write = |returns: Option<Array1<f64>>| {
+            let mut w = NpzWriter::new(std::fs::File::create(&z).unwrap());
+            w.add_array("obs", &Array3::<f32>::zeros((2, 3, 4))).unwrap();
+            if let Some(r) = returns {
+                w.add_array("returns", &r).unwrap();
+            }
+            w.finish().unwrap();
+        };
+        write(None);
+        assert_eq!(import_returns(&z, 2).unwrap(), None);
+        write(Some(Array1::from(vec![-19.5, -21.0])));
+        assert_eq!(import_returns(&z, 2).unwrap(), Some(vec![-19.5, -21.0]));
+        assert_eq!(import_states(&z, 4, "E").unwrap().dim(), (2, 3, 4));
+        write(Some(Array1::from(vec![-19.5])));
+        assert_eq!(import_returns(&z, 2).unwrap_err().to_string(), "dataset array `returns` has the wrong shape: 1 values for 2 episodes of `obs`");
+        write(Some(Array1::from(vec![-19.5, f64::INFINITY])));
+        assert_eq!(import_returns(&z, 2).unwrap_err().to_string(), "dataset array `returns` has the wrong shape: episode 1's return is NaN or inf");
     }
 
     /// An .npy whose header claims `shape` but which holds only 16 data bytes.
