@@ -1,6 +1,11 @@
 """Crash recovery: the server is SIGKILLed twice during an IRL job on PointMaze and
 restarted on the same data folder; the job resumes from its newest checkpoint each
-time and finishes, with every IRL iteration and evaluation logged exactly once.
+time, finishes with every IRL iteration and evaluation logged exactly once, and
+still learns: issue 5's quality bar, the final deterministic evaluation's
+normalized score >= 0.8 (ALGORITHMS.md §7; PointMaze returns are negative, so this
+is its "eval ratio"). Budget and seeds are the examples': the SAC expert
+(examples/sac/point_maze_expert.toml, 30 000 steps), 1 collected trajectory, and
+ST-IRL-WC at examples/irl/point_maze_st_irl.toml's 250 iterations, 2 workers.
 Also: SIGTERM checkpoints a running SAC job and exits within the deadline, and the
 next start resumes it."""
 
@@ -9,14 +14,18 @@ from __future__ import annotations
 import json
 import signal
 import time
+import tomllib
 from collections import Counter
 
 from conftest import EXAMPLES, connected_workers, get_job, wait_final, wait_for
-from test_irl_pipeline import collect_dataset, smoke_expert, submit
+from test_irl_pipeline import expert_dataset, submit
 
 from stirl_worker.proto.stirl.v1 import jobs_pb2
 
-ITERATIONS = 8
+IRL_EXAMPLE = EXAMPLES / "irl" / "point_maze_st_irl.toml"
+ITERATIONS = tomllib.loads(IRL_EXAMPLE.read_text())["irl"]["iterations"]
+KILL_AFTER = (ITERATIONS // 4, 3 * ITERATIONS // 5)
+SCORE_BAR = 0.8
 
 
 def rows(server, job_id):
@@ -33,24 +42,24 @@ def checkpoints(server, job_id) -> list[str]:
     return sorted(p.name for p in folder.glob("step-*") if (p / "resume.json").exists())
 
 
-def test_an_irl_job_survives_two_server_kills(server, start_worker, tmp_path):
+def test_an_irl_job_survives_two_server_kills_and_still_learns(server, start_worker, tmp_path):
     start_worker("w0")
-    wait_for(lambda: connected_workers(server) == 1, 60, "the worker to connect")
-    dataset = collect_dataset(server, tmp_path, smoke_expert(server, tmp_path).id)
+    start_worker("w1")
+    wait_for(lambda: connected_workers(server) == 2, 60, "2 workers to connect")
+    expert, dataset = expert_dataset(server, tmp_path)
 
     irl_spec = tmp_path / "irl.toml"
-    irl_spec.write_text((EXAMPLES / "irl" / "point_maze_st_irl.toml").read_text().replace("DATASET_ID", dataset)
-                        .replace("iterations = 30", f"iterations = {ITERATIONS}").replace("disc_iters = 200", "disc_iters = 20"))
+    irl_spec.write_text(IRL_EXAMPLE.read_text().replace("DATASET_ID", dataset))
     job_id = submit(server, irl_spec)
-    for kill, after in enumerate((2, 5), start=1):
+    for kill, after in enumerate(KILL_AFTER, start=1):
         # Kill once a checkpoint past `after` iterations is on disk.
-        wait_for(lambda: iterations_logged(server, job_id) >= after and checkpoints(server, job_id), 300, f"iteration {after}")
+        wait_for(lambda: iterations_logged(server, job_id) >= after and checkpoints(server, job_id), 1200, f"iteration {after}")
         before = checkpoints(server, job_id)[-1]
         server.restart(signal.SIGKILL)
         assert f"resuming from {server.data_dir / 'runs' / job_id / 'checkpoints' / before}" in server.log(), server.log()[-3000:]
-        wait_for(lambda: connected_workers(server) == 1, 60, f"the worker to reconnect after kill {kill}")
+        wait_for(lambda: connected_workers(server) == 2, 60, f"the workers to reconnect after kill {kill}")
 
-    job = wait_final(server, job_id, 600)
+    job = wait_final(server, job_id, 2400)
     assert job.state == jobs_pb2.JOB_STATE_SUCCEEDED, job.reason
     assert job.progress.env_steps == job.progress.total_env_steps
 
@@ -66,8 +75,13 @@ def test_an_irl_job_survives_two_server_kills(server, start_worker, tmp_path):
     # so every evaluation after the kills has one too.
     evals = sum(1 for r in logged if r["tag"] == "eval/return")
     assert ITERATIONS - 2 <= evals <= ITERATIONS, evals
-    assert sum(1 for r in logged if r["tag"] == "eval/normalized_score") == evals
+    scores = [r for r in logged if r["tag"] == "eval/normalized_score"]
+    assert len(scores) == evals
     assert len(list((server.data_dir / "runs" / job_id).glob("events.out.tfevents.*"))) == 1
+
+    final = {r["tag"]: r["value"] for r in logged if r["tag"].startswith("eval/") and r["step"] == scores[-1]["step"]}
+    print(json.dumps({"expert_return": expert.progress.eval_return, "kills_after_iterations": KILL_AFTER, "final_eval": final}))
+    assert final["eval/normalized_score"] >= SCORE_BAR, final
 
 
 def test_sigterm_checkpoints_and_the_next_start_resumes(server, start_worker, tmp_path):

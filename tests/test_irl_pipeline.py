@@ -43,10 +43,18 @@ def collect_dataset(server, tmp_path, expert_id: str) -> str:
     return collected.reason.removeprefix("wrote dataset ")
 
 
+def expert_dataset(server, tmp_path) -> tuple[jobs_pb2.Job, str]:
+    """The PointMaze expert example at its full budget (30 000 steps), finished, and
+    the id of the 1-trajectory dataset the collect example rolls out of it."""
+    expert = wait_final(server, submit(server, EXAMPLES / "sac" / "point_maze_expert.toml"), 900)
+    assert expert.state == jobs_pb2.JOB_STATE_SUCCEEDED, expert.reason
+    return expert, collect_dataset(server, tmp_path, expert.id)
+
+
 def irl_smoke_spec(dataset_id: str) -> str:
     """The ST-IRL PointMaze example on `dataset_id` at a smoke budget (2 iterations, 20 critic steps)."""
     base = (EXAMPLES / "irl" / "point_maze_st_irl.toml").read_text().replace("DATASET_ID", dataset_id)
-    return base.replace("iterations = 30", "iterations = 2").replace("disc_iters = 200", "disc_iters = 20")
+    return base.replace("iterations = 250", "iterations = 2").replace("disc_iters = 200", "disc_iters = 20")
 
 
 def test_collect_then_every_irl_algorithm_runs(server, start_worker, tmp_path):
