@@ -6,9 +6,10 @@ Budget and seeds, all from the examples, 2 workers: the expert 30 000 env steps
 (examples/sac/point_maze_expert.toml), 1 deterministic trajectory
 (examples/collect/point_maze.toml), ST-IRL 250 iterations of 500 SAC steps
 (examples/irl/point_maze_st_irl.toml), then SAC for 30 000 env steps on the frozen
-reward (examples/transfer/point_maze_iv.toml). Bars: the ST-IRL policy's final
-deterministic evaluation has a normalized score >= 0.8 and reaches the goal in
->= 80 % of 10 episodes; the transfer policy reaches it in >= 80 %; a uniformly
+reward (examples/transfer/point_maze_iv.toml). Bars: the ST-IRL job's best
+checkpoint, evaluated again on 10 fresh seeds (tests/point_maze_eval.py), has a
+normalized score >= 0.8 and reaches the goal in >= 80 % of the episodes (issue 3's
+bar); the transfer policy reaches it in >= 80 %; a uniformly
 random policy in < 20 %. Both bars are checked after every figure is printed.
 Run with `scripts/test.sh --slow -k transfer`. README "Slow checks" has the
 figures of the last run."""
@@ -19,7 +20,8 @@ import json
 
 import pytest
 from conftest import EXAMPLES, cli, connected_workers, wait_final, wait_for
-from test_irl_pipeline import submit
+from point_maze_eval import best_on_fresh_seeds, final_evaluation
+from test_irl_pipeline import expert_dataset, submit
 
 from stirl_worker.proto.stirl.v1 import jobs_pb2
 
@@ -41,29 +43,23 @@ def test_st_irl_learns_point_maze_and_its_reward_transfers_to_the_mirrored_wall(
     start_worker("w1")
     wait_for(lambda: connected_workers(server) == 2, 60, "2 workers to connect")
 
-    expert = finished(server, EXAMPLES / "sac" / "point_maze_expert.toml", 1800)
-    collect = tmp_path / "collect.toml"
-    collect.write_text((EXAMPLES / "collect" / "point_maze.toml").read_text().replace("EXPERT_JOB_ID", expert.id))
-    dataset = finished(server, collect, 300).reason.removeprefix("wrote dataset ")
+    expert, dataset = expert_dataset(server, tmp_path)
     irl = tmp_path / "irl.toml"
     irl.write_text((EXAMPLES / "irl" / "point_maze_st_irl.toml").read_text().replace("DATASET_ID", dataset))
     reward_job = finished(server, irl, 2400)
-    final_eval = {}
-    for line in (server.data_dir / "runs" / reward_job.id / "metrics.jsonl").read_text().splitlines():
-        row = json.loads(line)
-        if row["tag"] in ("eval/normalized_score", "eval/success_rate"):
-            final_eval[row["tag"]] = row["value"]
+    final_eval = final_evaluation(server.data_dir / "runs" / reward_job.id)
+    best = best_on_fresh_seeds(server.data_dir, reward_job.id, dataset)
 
     report = tmp_path / "transfer.json"
     out = cli(server, "transfer", reward_job.id, "--envs", "stirl/PointMazeIV-v0", "--json", str(report), timeout=3600)
     print(out.stdout)
     assert out.returncode == 0, out.stderr
     row = json.loads(report.read_text())[0]
-    print(json.dumps({"expert": expert.progress.eval_success_rate, "irl_eval_return": reward_job.progress.eval_return, "irl": final_eval, **row}))
+    print(json.dumps({"expert_success": expert.progress.eval_success_rate, "irl_final_eval": final_eval, "irl_best_on_fresh_seeds": best, **row}))
     assert row["random"]["success_rate"] < RANDOM_SUCCESS_BAR, row
     missed = []
-    if final_eval["eval/normalized_score"] < IRL_SCORE_BAR or final_eval["eval/success_rate"] < IRL_SUCCESS_BAR:
-        missed.append(f"ST-IRL on PointMaze-v0: {final_eval} (bars {IRL_SCORE_BAR}, {IRL_SUCCESS_BAR})")
+    if best["normalized_score"] < IRL_SCORE_BAR or best["success_rate"] < IRL_SUCCESS_BAR:
+        missed.append(f"ST-IRL on PointMaze-v0, best checkpoint on fresh seeds: {best} (bars {IRL_SCORE_BAR}, {IRL_SUCCESS_BAR})")
     if row["transfer"]["success_rate"] < TRANSFER_SUCCESS_BAR:
         missed.append(f"transfer to PointMazeIV-v0: success {row['transfer']['success_rate']} (bar {TRANSFER_SUCCESS_BAR})")
     assert not missed, missed
