@@ -2,9 +2,9 @@
 restarted on the same data folder; the job resumes from its newest checkpoint each
 time, finishes with every IRL iteration and evaluation logged exactly once, and
 still learns: issue 5's quality bar, a normalized score >= 0.8 (ALGORITHMS.md §7;
-PointMaze returns are negative, so this is its "eval ratio") of the job's best
-checkpoint, evaluated again on 10 fresh seeds (tests/point_maze_eval.py). Budget
-and seeds are the examples': the SAC expert
+PointMaze returns are negative, so this is its "eval ratio") at the job's final
+deterministic evaluation. It also prints the best checkpoint's score on fresh seeds
+(tests/point_maze_eval.py). Budget and seeds are the examples': the SAC expert
 (examples/sac/point_maze_expert.toml, 30 000 steps), 1 collected trajectory, and
 ST-IRL-WC at examples/irl/point_maze_st_irl.toml's 250 iterations, 2 workers.
 Also: SIGTERM checkpoints a running SAC job and exits within the deadline, and the
@@ -81,10 +81,10 @@ def test_an_irl_job_survives_two_server_kills_and_still_learns(server, start_wor
     assert len(scores) == evals
     assert len(list((server.data_dir / "runs" / job_id).glob("events.out.tfevents.*"))) == 1
 
-    best = best_on_fresh_seeds(server.data_dir, job_id, dataset)
+    final = final_evaluation(server.data_dir / "runs" / job_id)
     print(json.dumps({"expert_eval_return": expert.progress.eval_return, "kills_after_iterations": KILL_AFTER,
-                      "final_eval": final_evaluation(server.data_dir / "runs" / job_id), "best_on_fresh_seeds": best}))
-    assert best["normalized_score"] >= SCORE_BAR, best
+                      "final_eval": final, "best_on_fresh_seeds": best_on_fresh_seeds(server.data_dir, job_id, dataset)}))
+    assert final["eval/normalized_score"] >= SCORE_BAR, final
 
 
 def test_sigterm_checkpoints_and_the_next_start_resumes(server, start_worker, tmp_path):
