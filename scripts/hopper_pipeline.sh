@@ -35,7 +35,7 @@ run_job "$DATA_DIR/irl.toml" irl
 irl=$(job_id irl)
 
 python - "$DATA_DIR" "$expert" "$dataset" "$irl" <<'PY'
-import json, sys
+import json, re, sys
 from pathlib import Path
 
 data, expert, dataset, irl = Path(sys.argv[1]), *sys.argv[2:]
@@ -45,8 +45,9 @@ def evals(job, tag):
     return [(r["step"], r["value"]) for r in rows if r["tag"] == tag]
 
 def wall(name):
+    """The wall-clock on the summary's first line: "job <id> (<name>) succeeded in <N> s[: <reason>]"."""
     line = next(l for l in (data / f"{name}.out").read_text().splitlines() if l.startswith("job "))
-    return line.split(" in ")[-1]
+    return re.search(r" in (\d+ s)", line).group(1)
 
 returns = evals(expert, "eval/return")
 print(f"expert  {expert}: {returns[-1][0]} env steps, eval return {returns[-1][1]:.1f} at the end, "
@@ -56,6 +57,6 @@ print(f"dataset {dataset}: {len(meta['returns'])} trajectories, mean return {met
 ratio = evals(irl, "eval/expert_ratio")
 ret = evals(irl, "eval/return")
 best = max(range(len(ratio)), key=lambda i: ratio[i][1])
-print(f"st-irl  {irl}: {ratio[-1][0]} SAC steps from 1 trajectory, eval ratio {ratio[-1][1]:.3f} at the end "
+print(f"st-irl  {irl}: {ratio[-1][0]} env steps from 1 trajectory, eval ratio {ratio[-1][1]:.3f} at the end "
       f"(return {ret[-1][1]:.1f}), best {ratio[best][1]:.3f} at step {ratio[best][0]} ({wall('irl')})")
 PY
