@@ -3,8 +3,9 @@ a SAC expert, a collect job writing a 1-trajectory dataset, then each IRL algori
 for a smoke budget (2 iterations), which must finish with finite metrics and a
 reward checkpoint; then a transfer job on PointMazeIV with the ST-IRL reward, the
 random-policy reference, and the refusals of rewards that do not fit. Also the IRL
-bad-input cases. Learning quality at a real budget is not asserted here (see the
-README's "Status" and tests/test_slow_transfer.py)."""
+bad-input cases. Learning quality at a real budget is asserted elsewhere: the
+normalized score in CI by tests/test_crash_recovery.py, issue 3's full bar by the
+slow check tests/test_slow_transfer.py (README, "Status")."""
 
 from __future__ import annotations
 
