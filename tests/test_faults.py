@@ -502,18 +502,24 @@ def test_a_bad_session_is_ended_with_a_status_naming_the_problem(tmp_path, fault
         server.stop()
 
 
-def rogue_collecting(tmp_path) -> tuple[Server, RawSession, worker_pb2.Assign, str]:
-    """A server running a PointMaze job whose only worker is a hand-driven session that
-    holds its collect task and at least one credit."""
+@pytest.fixture
+def rogue(tmp_path):
+    """(server, session, assign, job id): a server running a PointMaze job whose only
+    worker is a hand-driven session that holds its collect task and at least one
+    credit. Both are closed after the test."""
     server = Server(tmp_path / "data", lease_ms=2000)
     session = RawSession(server, "rogue")
-    welcome = session.expect("welcome", 30)
-    assert welcome.max_message_bytes == BATCH_LIMIT
-    wait_for(lambda: connected_workers(server) == 1, 30, "the session to connect")
-    job_id = submit(server, write_spec(tmp_path, 2_000, 1_000))
-    assign = session.collect_assign()
-    wait_for(lambda: session.credits > 0, 30, "a credit")
-    return server, session, assign, job_id
+    try:
+        welcome = session.expect("welcome", 30)
+        assert welcome.max_message_bytes == BATCH_LIMIT
+        wait_for(lambda: connected_workers(server) == 1, 30, "the session to connect")
+        job_id = submit(server, write_spec(tmp_path, 2_000, 1_000))
+        assign = session.collect_assign()
+        wait_for(lambda: session.credits > 0, 30, "a credit")
+        yield server, session, assign, job_id
+    finally:
+        session.close()
+        server.stop()
 
 
 def refused_in_order(server: Server, session: RawSession, assign, first) -> tuple[str, str]:
@@ -527,70 +533,54 @@ def refused_in_order(server: Server, session: RawSession, assign, first) -> tupl
     return one, session.expect("rejected", 30).reason
 
 
-def test_a_batch_over_the_4_mib_batch_limit_is_refused(tmp_path):
-    server, session, a, job_id = rogue_collecting(tmp_path)
+def test_a_batch_over_the_4_mib_batch_limit_is_refused(rogue):
+    server, session, a, _ = rogue
+    # Real rows (45 bytes each on PointMaze), enough to pass the announced limit.
+    rows = BATCH_LIMIT // 45 + 1000
+    zeros = lambda k: np.zeros(k, "<f4").tobytes()  # noqa: E731
+    big = as_message(batch(a, 0, n=rows, obs=zeros(4 * rows), next_obs=zeros(4 * rows), actions=zeros(2 * rows),
+                           rewards=zeros(rows), terminated=bytes(rows)))
+    assert BATCH_LIMIT < big.ByteSize() < GRPC_LIMIT
+    reason, then = refused_in_order(server, session, a, big)
+    assert reason.startswith("batch of ") and f"over the {BATCH_LIMIT}-byte limit the server announced" in reason, reason
+    assert then == "batch has no transitions", then
+    assert server.alive()
+
+
+def test_a_batch_cannot_end_more_episodes_than_it_has_transitions(rogue):
+    server, session, a, _ = rogue
+    too_many = as_message(batch(a, 0, episode_returns=[-1.0] * 11, episode_lengths=[EPISODE_STEPS] * 11))
+    reason, then = refused_in_order(server, session, a, too_many)
+    assert "episode" in reason, reason
+    assert then == "batch has no transitions", then
+    assert server.alive()
+
+
+def test_a_refused_batch_does_not_throw_the_next_seq_off(rogue):
+    _, session, a, _ = rogue
+    wait_for(lambda: session.credits >= 2, 30, "two credits")
+    session.send(as_message(batch(a, 0, rewards=np.full(10, np.nan, "<f4").tobytes())))
+    assert session.expect("rejected", 30).reason == "batch field `rewards` holds a non-finite value (NaN or inf) in transition 0"
+    # As stirl-worker numbers them: the next batch is seq 1. An always-refused empty
+    # seq-2 batch follows, so one Rejected arrives either way.
+    session.send(as_message(batch(a, 1)))
+    session.send(as_message(batch(a, 2, n=0, obs=b"", next_obs=b"", actions=b"", rewards=b"", terminated=b"")))
+    assert session.expect("rejected", 30).reason == "batch has no transitions"
+
+
+def test_a_short_batch_does_not_push_the_job_past_its_budget(rogue):
+    server, session, a, job_id = rogue
+    session.send(as_message(batch(a, 0, n=10)))
+    session.send(as_message(batch(a, 1, n=0, obs=b"", next_obs=b"", actions=b"", rewards=b"", terminated=b"")))
+    assert session.expect("rejected", 30).reason == "batch has no transitions"  # so seq 0 was accepted
+    session.close()  # its remaining credit returns with its lease; a real worker finishes the job
+    worker = Worker(server, "w0")
     try:
-        # Real rows (45 bytes each on PointMaze), enough to pass the announced limit.
-        rows = BATCH_LIMIT // 45 + 1000
-        zeros = lambda k: np.zeros(k, "<f4").tobytes()  # noqa: E731
-        big = as_message(batch(a, 0, n=rows, obs=zeros(4 * rows), next_obs=zeros(4 * rows), actions=zeros(2 * rows),
-                               rewards=zeros(rows), terminated=bytes(rows)))
-        assert BATCH_LIMIT < big.ByteSize() < GRPC_LIMIT
-        reason, then = refused_in_order(server, session, a, big)
-        assert reason.startswith("batch of ") and f"over the {BATCH_LIMIT}-byte limit the server announced" in reason, reason
-        assert then == "batch has no transitions", then
-        assert server.alive()
-    finally:
-        session.close()
-        server.stop()
-
-
-def test_a_batch_cannot_end_more_episodes_than_it_has_transitions(tmp_path):
-    server, session, a, job_id = rogue_collecting(tmp_path)
-    try:
-        too_many = as_message(batch(a, 0, episode_returns=[-1.0] * 11, episode_lengths=[EPISODE_STEPS] * 11))
-        reason, then = refused_in_order(server, session, a, too_many)
-        assert "episode" in reason, reason
-        assert then == "batch has no transitions", then
-        assert server.alive()
-    finally:
-        session.close()
-        server.stop()
-
-
-def test_a_refused_batch_does_not_throw_the_next_seq_off(tmp_path):
-    server, session, a, job_id = rogue_collecting(tmp_path)
-    try:
-        wait_for(lambda: session.credits >= 2, 30, "two credits")
-        session.send(as_message(batch(a, 0, rewards=np.full(10, np.nan, "<f4").tobytes())))
-        assert session.expect("rejected", 30).reason == "batch field `rewards` holds a non-finite value (NaN or inf) in transition 0"
-        # As stirl-worker numbers them: the next batch is seq 1. An always-refused empty
-        # seq-2 batch follows, so one Rejected arrives either way.
-        session.send(as_message(batch(a, 1)))
-        session.send(as_message(batch(a, 2, n=0, obs=b"", next_obs=b"", actions=b"", rewards=b"", terminated=b"")))
-        assert session.expect("rejected", 30).reason == "batch has no transitions"
-    finally:
-        session.close()
-        server.stop()
-
-
-def test_a_short_batch_does_not_push_the_job_past_its_budget(tmp_path):
-    server, session, a, job_id = rogue_collecting(tmp_path)
-    worker = None
-    try:
-        session.send(as_message(batch(a, 0, n=10)))
-        session.send(as_message(batch(a, 1, n=0, obs=b"", next_obs=b"", actions=b"", rewards=b"", terminated=b"")))
-        assert session.expect("rejected", 30).reason == "batch has no transitions"  # so seq 0 was accepted
-        session.close()  # its remaining credit returns with its lease; a real worker finishes the job
-        worker = Worker(server, "w0")
         job = wait_final(server, job_id, 120)
         assert job.state == jobs_pb2.JOB_STATE_SUCCEEDED, job.reason
         assert job.progress.env_steps == 2_000
     finally:
-        session.close()
-        if worker is not None:
-            worker.stop()
-        server.stop()
+        worker.stop()
 
 
 # --- a client that never reads its WatchJob streams ------------------------------------------
