@@ -310,12 +310,12 @@ impl Service {
         self.wake.notify_one();
     }
 
-    /// Records progress and sends an event to the job's watchers.
     /// How many connected workers are collecting for `job_id` now.
     pub fn workers_on(&self, job_id: &str) -> u32 {
         lock(&self.pool).workers.values().filter(|w| w.collect.as_ref().is_some_and(|c| c.job_id == job_id)).count() as u32
     }
 
+    /// Records progress and sends an event to the job's watchers.
     pub fn publish(&self, job: &JobRuntime, progress: Progress, metrics: Vec<stirl_proto::v1::MetricPoint>, best_eval: Option<f64>) {
         if let Err(e) = self.registry.set_progress(&job.id, &progress, best_eval) {
             tracing::warn!(job = %job.id, "cannot record progress: {e}");
