@@ -87,5 +87,11 @@ def test_policy_store_versions():
     assert store.at_least("j", 4) is None
     store.update("j", 5, actor_weights(4, 1))
     assert store.at_least("j", 1).version == 5  # v1 fell out: the latest newer one
+    assert store.exact("j", 1) is None and store.exact("j", 5).version == 5
+    # A re-queued task brings v1 back after v5: it is kept (eviction goes by arrival),
+    # v3 is the one that falls out, and the latest stays v5.
+    store.update("j", 1, actor_weights(4, 1))
+    assert store.exact("j", 1).version == 1 and store.exact("j", 3) is None
+    assert store.latest("j").version == 5
     store.update("j", 0, b"")
     assert store.latest("j").actor is None

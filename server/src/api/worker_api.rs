@@ -208,6 +208,9 @@ fn on_eval(service: &Arc<Service>, session: u64, r: EvalResult) {
         Some(format!("eval result has {} returns and {} lengths, expected {}", r.returns.len(), r.lengths.len(), request.episodes))
     } else if r.returns.iter().any(|x| !x.is_finite()) {
         Some("eval result holds a non-finite return".to_string())
+    } else if r.policy_version != request.policy.version {
+        // It would be logged and checkpointed as the step the asked-for policy was taken at.
+        Some(format!("eval result is for policy v{}, the task asked for v{}", r.policy_version, request.policy.version))
     } else if !r.successes.is_empty() && r.successes.len() != r.returns.len() {
         Some("eval result has a success flag count that differs from its episodes".to_string())
     } else {
@@ -230,7 +233,7 @@ fn on_trajectory(service: &Arc<Service>, session: u64, t: Trajectory) {
             Some(Pending::Rollout { job_id, request, received }) if matches!(request.kind, RolloutKind::Trajectories { .. }) => {
                 *received += 1;
                 let done = *received >= request.episodes;
-                let found = (job_id.clone(), *request, done);
+                let found = (job_id.clone(), request.clone(), done);
                 if done {
                     w.pending.remove(&t.task_id);
                 }

@@ -2,7 +2,7 @@
 //! and policy update. Keeping all scheduling decisions here, under one lock of
 //! the worker pool, makes them easy to reason about.
 
-use super::runtime::{lock, JobRuntime, RolloutKind};
+use super::runtime::{lock, JobRuntime, Policy, RolloutKind};
 use super::spec::JobKind;
 use super::service::Service;
 use super::workers::{CollectTask, Pending, Worker, WorkerPool};
@@ -212,16 +212,28 @@ fn send_policy(w: &mut Worker, job: &JobRuntime) {
     }
 }
 
+/// A rollout runs the version it asked for. When that is older than the newest the
+/// worker was sent (a request re-queued after its worker died), the worker gets that
+/// version too; it keeps a few versions per job and runs the exact one it is assigned.
+/// Version 0 needs no weights: it means uniformly random actions.
+fn send_requested_policy(w: &mut Worker, job: &JobRuntime, policy: &Policy) {
+    if policy.version == 0 || w.sent_versions.get(&job.id) == Some(&policy.version) {
+        return;
+    }
+    w.send(Msg::Policy(PolicyUpdate { job_id: job.id.clone(), version: policy.version, weights: policy.weights.as_ref().clone() }));
+}
+
 fn assign_rollouts(pool: &mut WorkerPool, jobs: &[Arc<JobRuntime>]) {
     for job in jobs {
         loop {
-            let Some(request) = lock(&job.rollouts).front().copied() else { break };
+            let Some(request) = lock(&job.rollouts).front().cloned() else { break };
             let task_id = pool.task_id();
             // Prefer a worker already collecting for this job: it has the envs made.
             let mut able: Vec<&mut Worker> = pool.workers.values_mut().filter(|w| w.env_ids.contains(&job.spec.env) && !w.has_eval()).collect();
             able.sort_by_key(|w| !w.collect.as_ref().is_some_and(|c| c.job_id == job.id));
             let Some(w) = able.into_iter().next() else { break };
             send_policy(w, job);
+            send_requested_policy(w, job, &request.policy);
             let (kind, horizon, deterministic) = match request.kind {
                 RolloutKind::Eval => (TaskKind::Eval, 0, true),
                 RolloutKind::Trajectories { deterministic, horizon } => (TaskKind::Trajectories, horizon, deterministic),
@@ -233,7 +245,7 @@ fn assign_rollouts(pool: &mut WorkerPool, jobs: &[Arc<JobRuntime>]) {
                 env_id: job.spec.env.clone(),
                 seed: request.seed,
                 episodes: request.episodes,
-                policy_version: request.policy_version,
+                policy_version: request.policy.version,
                 horizon,
                 deterministic,
                 ..Default::default()

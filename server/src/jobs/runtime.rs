@@ -25,9 +25,11 @@ pub struct Policy {
 }
 
 /// Episodes a worker runs between collect batches, at the learner's request.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone)]
 pub struct RolloutRequest {
-    pub policy_version: u64,
+    /// The exact policy to run. A request re-queued after its worker died may reach a
+    /// worker only after newer versions were pushed; it still runs this one.
+    pub policy: Policy,
     pub episodes: u32,
     pub seed: u64,
     pub kind: RolloutKind,

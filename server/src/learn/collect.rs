@@ -80,12 +80,13 @@ fn run(service: &Service, job: &JobRuntime, env: &EnvInfo, rx: &Receiver<Learner
         (0, h) | (h, _) => h,
     };
     // Workers act uniformly at random under policy version 0.
-    let (version, source) = match &c.job {
-        Some(source) => (1, push_checkpoint(service, job, &c, source, env)?),
-        None => (0, "uniformly random actions".to_string()),
+    let source = match &c.job {
+        Some(source) => push_checkpoint(service, job, &c, source, env)?,
+        None => "uniformly random actions".to_string(),
     };
     let kind = RolloutKind::Trajectories { deterministic: c.deterministic, horizon };
-    lock(&job.rollouts).push_back(RolloutRequest { policy_version: version, episodes: c.episodes, seed: job.spec.seed, kind });
+    let policy = job.policy.borrow().clone();
+    lock(&job.rollouts).push_back(RolloutRequest { policy, episodes: c.episodes, seed: job.spec.seed, kind });
     service.wake.notify_one();
 
     let mut episodes: Vec<EpisodeData> = Vec::new();

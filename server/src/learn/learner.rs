@@ -112,8 +112,8 @@ struct Learner<'a> {
 struct EvalOut {
     /// The env step its policy was taken at.
     step: u64,
-    /// Its actor weights, when they are still the latest pushed.
-    weights: Option<Arc<Vec<u8>>>,
+    /// Its actor weights: the workers evaluate exactly these, and the checkpoint keeps them.
+    weights: Arc<Vec<u8>>,
     requested: Instant,
 }
 
@@ -265,7 +265,7 @@ impl<'a> Learner<'a> {
         let limiter = self.job.limiter;
         if self.job.spec.irl.is_some() && self.random_returns.is_empty() {
             // The uniformly random policy's return, the zero of `normalized_score`.
-            self.request_trajectories(0, self.job.spec.eval.episodes, false);
+            self.request_trajectories(Policy::default(), self.job.spec.eval.episodes, false);
         }
         let batch_size = self.job.spec.sac.batch_size as usize;
         loop {
@@ -382,12 +382,13 @@ impl<'a> Learner<'a> {
         Ok(())
     }
 
-    fn push_policy(&mut self) -> Result<u64, String> {
+    fn push_policy(&mut self) -> Result<Policy, String> {
         let bytes = to_safetensors(&self.sac.actor_state(), None).map_err(|e| e.to_string())?;
         self.version += 1;
-        self.job.policy.send_replace(Policy { version: self.version, weights: Arc::new(bytes) });
+        let policy = Policy { version: self.version, weights: Arc::new(bytes) };
+        self.job.policy.send_replace(policy.clone());
         self.service.wake.notify_one();
-        Ok(self.version)
+        Ok(policy)
     }
 
     /// Requests the periodic evaluations, and the final one when the budget is spent.
@@ -395,36 +396,34 @@ impl<'a> Learner<'a> {
         let spec = &self.job.spec;
         let done = self.steps >= spec.total_env_steps && self.updates >= self.job.limiter.final_updates();
         if done && self.final_version.is_none() {
-            let v = self.push_policy()?;
-            self.final_version = Some(v);
-            self.request_eval(v);
+            let policy = self.push_policy()?;
+            self.final_version = Some(policy.version);
+            self.request_eval(policy);
         } else if self.steps < spec.total_env_steps && self.steps >= self.next_eval_at && self.updates > 0 {
             while self.next_eval_at <= self.steps {
                 self.next_eval_at += spec.eval.every_steps;
             }
-            let v = self.push_policy()?;
-            self.request_eval(v);
+            let policy = self.push_policy()?;
+            self.request_eval(policy);
         }
         Ok(())
     }
 
-    fn request_eval(&mut self, policy_version: u64) {
-        let policy = self.job.policy.borrow().clone();
-        let weights = (policy.version == policy_version).then_some(policy.weights);
-        self.evals_out.insert(policy_version, EvalOut { step: self.steps, weights, requested: Instant::now() });
-        self.request_rollout(policy_version, self.job.spec.eval.episodes, RolloutKind::Eval);
+    fn request_eval(&mut self, policy: Policy) {
+        self.evals_out.insert(policy.version, EvalOut { step: self.steps, weights: policy.weights.clone(), requested: Instant::now() });
+        self.request_rollout(policy, self.job.spec.eval.episodes, RolloutKind::Eval);
     }
 
-    fn request_trajectories(&mut self, policy_version: u64, episodes: u32, deterministic: bool) {
-        self.request_rollout(policy_version, episodes, RolloutKind::Trajectories { deterministic, horizon: self.job.spec.horizon });
+    fn request_trajectories(&mut self, policy: Policy, episodes: u32, deterministic: bool) {
+        self.request_rollout(policy, episodes, RolloutKind::Trajectories { deterministic, horizon: self.job.spec.horizon });
     }
 
     /// Queues episodes for the dispatcher, each request on seeds of its own, apart from training's.
-    fn request_rollout(&mut self, policy_version: u64, episodes: u32, kind: RolloutKind) {
+    fn request_rollout(&mut self, policy: Policy, episodes: u32, kind: RolloutKind) {
         self.rollouts_requested += 1;
         let base = if kind == RolloutKind::Eval { 10_000_000 } else { 20_000_000 };
         let seed = self.job.spec.seed.wrapping_add(base + self.rollouts_requested * 1_000);
-        lock(&self.job.rollouts).push_back(RolloutRequest { policy_version, episodes, seed, kind });
+        lock(&self.job.rollouts).push_back(RolloutRequest { policy, episodes, seed, kind });
         self.service.wake.notify_one();
     }
 
@@ -434,9 +433,10 @@ impl<'a> Learner<'a> {
         let ready = self.steps >= cap && self.updates >= self.job.limiter.updates_due(cap);
         let Some(irl) = self.irl.as_ref() else { return Ok(()) };
         if ready && irl.awaiting.is_none() && self.final_version.is_none() {
-            let v = self.push_policy()?;
+            let policy = self.push_policy()?;
+            let v = policy.version;
             let n = self.job.spec.irl.as_ref().map_or(10, |s| s.agent_trajs_per_iter);
-            self.request_trajectories(v, n, false);
+            self.request_trajectories(policy, n, false);
             if let Some(irl) = self.irl.as_mut() {
                 irl.awaiting = Some(v);
                 irl.clock.rollouts_from = Some(Instant::now());
@@ -491,15 +491,15 @@ impl<'a> Learner<'a> {
         }
         self.log.scalar("losses/reward", self.steps, last.reward).map_err(io)?;
         if iteration >= settings.iterations {
-            let v = self.push_policy()?;
-            self.final_version = Some(v);
-            self.request_eval(v);
+            let policy = self.push_policy()?;
+            self.final_version = Some(policy.version);
+            self.request_eval(policy);
         } else {
             self.job.counters.cap.fetch_add(settings.sac_steps_per_iter, Ordering::Relaxed);
             self.service.wake.notify_one();
             if iteration % settings.eval_every == 0 {
-                let v = self.push_policy()?;
-                self.request_eval(v);
+                let policy = self.push_policy()?;
+                self.request_eval(policy);
             }
         }
         Ok(())
@@ -539,7 +539,7 @@ impl<'a> Learner<'a> {
         }
         tracing::info!(job = %self.job.id, env_steps = step, policy = e.policy_version, "eval return {mean:.1} ± {std:.1}");
         self.last_eval = Some(mean);
-        self.checkpoint(Some((mean, out.and_then(|o| o.weights))))?;
+        self.checkpoint(Some((mean, out.map(|o| o.weights))))?;
         let is_final = self.final_version.is_some_and(|v| e.policy_version >= v);
         self.publish().map_err(io)?;
         Ok(is_final)

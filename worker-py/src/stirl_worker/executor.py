@@ -55,8 +55,9 @@ class Executor:
         self._eval_wait = eval_policy_wait_s
         self._cond = threading.Condition()
         self._describes: deque[worker_pb2.Assign] = deque()
-        # EVAL and TRAJECTORIES tasks in arrival order, with their policy wait deadline.
-        self._queued: deque[tuple[worker_pb2.Assign, float]] = deque()
+        # EVAL and TRAJECTORIES tasks in arrival order, with their policy wait deadline and
+        # their exact policy when it was held on arrival (newer pushes may evict it later).
+        self._queued: deque[tuple[worker_pb2.Assign, float, Policy | None]] = deque()
         self._pending_collect: worker_pb2.Assign | None = None
         self._collect: CollectTask | None = None
         self._current_collect: int | None = None  # task id of the current COLLECT
@@ -89,7 +90,8 @@ class Executor:
                     except ValueError as e:
                         self._fail(a.task_id, str(e))
                         return
-                self._queued.append((a, time.monotonic() + self._eval_wait))
+                held = self._policies.exact(a.job_id, a.policy_version)
+                self._queued.append((a, time.monotonic() + self._eval_wait, held))
             elif a.kind == KIND.TASK_KIND_COLLECT:
                 if self._current_collect is not None:
                     log.info("collect task %d replaced by %d", self._current_collect, a.task_id)
@@ -134,11 +136,11 @@ class Executor:
             return ("setup", a), None
         wait = 1.0
         if self._queued:
-            a, deadline = self._queued[0]
+            a, deadline, policy = self._queued[0]
             trajectories = a.kind == KIND.TASK_KIND_TRAJECTORIES
             if trajectories and a.policy_version == 0:
                 policy = Policy(a.job_id, 0, None)  # a random-policy dataset
-            else:
+            elif policy is None:
                 policy = self._policies.at_least(a.job_id, a.policy_version)
             if policy is not None or time.monotonic() >= deadline:
                 self._queued.popleft()

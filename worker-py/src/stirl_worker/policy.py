@@ -145,7 +145,9 @@ class Policy:
 
 
 class PolicyStore:
-    """Latest few policies per job; thread-safe. Version 0 means uniform random actions."""
+    """The last few policies received per job; thread-safe. Version 0 means uniform random
+    actions. A re-queued task may bring an older version after newer ones, so eviction
+    goes by arrival, not by version number."""
 
     def __init__(self, keep: int = 4) -> None:
         self._keep = keep
@@ -166,9 +168,10 @@ class PolicyStore:
             versions = self._by_job.setdefault(job_id, {})
             if version == 0:
                 versions.clear()
+            versions.pop(version, None)  # a re-sent version counts as newly arrived
             versions[version] = policy
-            for old in sorted(versions)[: max(0, len(versions) - self._keep)]:
-                del versions[old]
+            while len(versions) > self._keep:
+                del versions[next(iter(versions))]
             self._cond.notify_all()
         return policy
 
@@ -178,6 +181,10 @@ class PolicyStore:
             if not versions:
                 return Policy(job_id, 0, None)
             return versions[max(versions)]
+
+    def exact(self, job_id: str, version: int) -> Policy | None:
+        with self._cond:
+            return self._by_job.get(job_id, {}).get(version)
 
     def at_least(self, job_id: str, version: int) -> Policy | None:
         """The exact version if held, else the latest one newer than it, else None."""
