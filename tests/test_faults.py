@@ -583,6 +583,54 @@ def test_a_short_batch_does_not_push_the_job_past_its_budget(rogue):
         worker.stop()
 
 
+
+def test_an_eval_of_another_policy_version_is_refused_and_runs_again_on_the_one_asked_for(rogue):
+    """An evaluation is logged at the env step its policy was taken at, so its result must
+    be for that version. The rogue session answers its eval task for another version: the
+    result is refused and the eval re-queued. By then the learner has pushed newer
+    versions, yet the eval comes back with its own version, and that version's weights
+    are sent again before it. A real worker then takes over and the job finishes with
+    each evaluation logged once, in step order."""
+    server, session, a, job_id = rogue
+    sent = 0
+
+    def feed(batches: int) -> None:
+        nonlocal sent
+        for _ in range(batches):
+            wait_for(lambda: session.credits > sent, 60, f"credit for batch {sent}")
+            session.send(as_message(batch(a, sent, n=BATCH_STEPS, seed=sent)))
+            sent += 1
+
+    is_eval = lambda t: t.kind == worker_pb2.TASK_KIND_EVAL  # noqa: E731
+    # 1 200 steps: past learning_starts (1 000) and 50 updates in, so the eval due at
+    # every_steps = 1 000 is asked for, and this session is the only worker to run it.
+    feed(6)
+    task = session.expect("assign", 60, is_eval)
+    asked = task.policy_version
+    feed(2)  # 100 more updates: push_every (100) pushes a newer policy
+    session.expect("policy", 60, lambda p: p.version > asked)
+
+    session.send(worker_pb2.WorkerMessage(eval_result=worker_pb2.EvalResult(
+        task_id=task.task_id, job_id=job_id, policy_version=asked + 1, returns=[-50.0] * task.episodes, lengths=[EPISODE_STEPS] * task.episodes)))
+    reason = session.expect("rejected", 30).reason
+    assert reason == f"eval result is for policy v{asked + 1}, the task asked for v{asked} (from worker rogue; the eval is re-queued)", reason
+    resent = session.expect("policy", 30, lambda p: p.version == asked)
+    assert resent.weights, "the asked-for version came without its weights"
+    again = session.expect("assign", 30, is_eval)
+    assert (again.policy_version, again.task_id != task.task_id) == (asked, True)
+
+    session.close()  # its eval and credits return with its lease; a real worker finishes
+    worker = Worker(server, "w0", "--log-level", "debug")
+    try:
+        job = wait_final(server, job_id, 120)
+        assert job.state == jobs_pb2.JOB_STATE_SUCCEEDED, job.reason
+        assert f"policy v{asked} (" in worker.own_log(), "the real worker was never sent the asked-for version"
+        evals = [r["step"] for r in read_jsonl(server.data_dir / "runs" / job_id / "metrics.jsonl") if r["tag"] == "eval/return"]
+        assert evals == sorted(evals) and len(evals) == 2 and evals[-1] == 2_000, evals
+        assert server.log().count("eval result is for policy") == 1
+    finally:
+        worker.stop()
+
 # --- a client that never reads its WatchJob streams ------------------------------------------
 
 WATCHERS = 20
