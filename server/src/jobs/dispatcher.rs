@@ -230,7 +230,7 @@ fn assign_rollouts(pool: &mut WorkerPool, jobs: &[Arc<JobRuntime>]) {
             let task_id = pool.task_id();
             // Prefer a worker already collecting for this job: it has the envs made.
             let mut able: Vec<&mut Worker> = pool.workers.values_mut().filter(|w| w.env_ids.contains(&job.spec.env) && !w.has_eval()).collect();
-            able.sort_by_key(|w| !w.collect.as_ref().is_some_and(|c| c.job_id == job.id));
+            able.sort_by_key(|w| w.collect.as_ref().is_none_or(|c| c.job_id != job.id));
             let Some(w) = able.into_iter().next() else { break };
             send_policy(w, job);
             send_requested_policy(w, job, &request.policy);

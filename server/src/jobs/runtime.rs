@@ -153,7 +153,7 @@ impl JobRuntime {
         if let Some(irl) = job.spec.irl.as_ref().filter(|i| !i.algorithm.is_adversarial()) {
             job.counters.cap.store(initial_cap(&job.spec) + state.irl_iteration as u64 * irl.sac_steps_per_iter, Ordering::Relaxed);
         }
-        let progress = Progress { env_steps: state.steps, updates: state.updates, eval_return: state.last_eval, eval_success_rate: state.last_success_rate, ..lock(&job.progress).clone() };
+        let progress = Progress { env_steps: state.steps, updates: state.updates, eval_return: state.last_eval, eval_success_rate: state.last_success_rate, ..*lock(&job.progress) };
         *lock(&job.progress) = progress;
         job.resume_from = Some(folder);
         job

@@ -214,10 +214,10 @@ impl Service {
     fn to_wire(&self, row: JobRow) -> Job {
         let spec: Option<JobSpec> = serde_json::from_str(&row.spec_json).ok();
         let progress = match self.active_job(&row.id) {
-            Some(rt) => lock(&rt.progress).clone(),
+            Some(rt) => *lock(&rt.progress),
             // Finished (or not yet started) jobs: the last progress published,
             // with the live rates zeroed.
-            None => match row.progress.clone() {
+            None => match row.progress {
                 Some(p) => Progress { updates_per_s: 0.0, env_steps_per_s: 0.0, workers: 0, ..p },
                 None => Progress {
                     env_steps: row.env_steps,

@@ -195,8 +195,8 @@ pub fn resolve(spec: &JobSpec, datasets: Option<DatasetLookup>) -> Result<Resolv
     let for_irl = kind == JobKind::Irl;
     let adversarial = kind == JobKind::Irl && matches!(spec.algorithm.as_deref(), Some("f-max-rkl" | "gail"));
     let sac = spec.sac.clone().unwrap_or_default();
-    let rollout = spec.rollout.clone().unwrap_or_default();
-    let eval = spec.eval.clone().unwrap_or_default();
+    let rollout = spec.rollout.unwrap_or_default();
+    let eval = spec.eval.unwrap_or_default();
     let learner = spec.learner.clone().unwrap_or_default();
     let irl = match kind {
         JobKind::Irl => Some(resolve_irl(spec, datasets)?),

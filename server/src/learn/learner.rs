@@ -180,7 +180,7 @@ impl<'a> Learner<'a> {
         };
         let frozen_reward = match &spec.reward_checkpoint {
             Some(reference) => {
-                let ckpt = frozen::locate(&service, reference).map_err(|e| format!("reward.checkpoint: {e}"))?;
+                let ckpt = frozen::locate(service, reference).map_err(|e| format!("reward.checkpoint: {e}"))?;
                 frozen::check_fits(&ckpt, reference, &spec.env, env.obs_dim).map_err(|e| format!("reward.checkpoint: {e}"))?;
                 Some(FrozenReward::load(&ckpt, device)?)
             }
@@ -286,7 +286,8 @@ impl<'a> Learner<'a> {
             match msg {
                 Some(LearnerMsg::Batch(b)) => self.ingest(b).map_err(io)?,
                 Some(LearnerMsg::Eval(e)) => {
-                    if self.on_eval(e)? {
+                    let was_final = self.on_eval(e)?;
+                    if was_final {
                         return Ok(Outcome::Succeeded);
                     }
                 }
@@ -367,7 +368,7 @@ impl<'a> Learner<'a> {
         if !self.last_losses.qf.is_finite() || !self.last_losses.actor.is_finite() {
             return Err(format!("training diverged at update {}: qf loss {}, actor loss {}", self.updates, self.last_losses.qf, self.last_losses.actor));
         }
-        if self.updates % LOSS_EVERY == 0 {
+        if self.updates.is_multiple_of(LOSS_EVERY) {
             let l = self.last_losses;
             for (tag, v) in [("losses/qf", l.qf), ("losses/actor", l.actor), ("losses/alpha", l.alpha_loss), ("losses/alpha_value", l.alpha)] {
                 self.log.scalar(tag, self.steps, v).map_err(io)?;
@@ -376,7 +377,7 @@ impl<'a> Learner<'a> {
                 self.log.scalar("losses/discriminator", self.steps, self.last_disc_loss).map_err(io)?;
             }
         }
-        if self.updates % self.job.spec.sac.push_every as u64 == 0 {
+        if self.updates.is_multiple_of(self.job.spec.sac.push_every as u64) {
             self.push_policy()?;
         }
         Ok(())

@@ -111,7 +111,7 @@ impl Optimizer {
                     continue;
                 }
                 if c.weight_decay != 0.0 {
-                    grad = grad + &slot.param * c.weight_decay;
+                    grad += &slot.param * c.weight_decay;
                 }
                 let delta = match c.rule {
                     Rule::Adam { beta1, beta2, eps } => {

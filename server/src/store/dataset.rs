@@ -183,7 +183,7 @@ pub fn import_states(path: &Path, obs_dim: u32, env: &str) -> Result<Array3<f32>
 /// `returns`), so that IRL jobs on the data can score against the demonstrations
 /// (`eval/expert_ratio`, `eval/normalized_score`). A `.npy` holds states only.
 pub fn import_returns(path: &Path, episodes: usize) -> Result<Option<Vec<f64>>, DatasetError> {
-    if !path.extension().is_some_and(|e| e == "npz") {
+    if path.extension().is_none_or(|e| e != "npz") {
         return Ok(None);
     }
     let file_bytes = std::fs::metadata(path)?.len();
