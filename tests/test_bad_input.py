@@ -62,10 +62,19 @@ class RogueWorker:
         token = [("authorization", f"Bearer {server.worker_token}")]
         self.outbox.put(worker_pb2.WorkerMessage(hello=worker_pb2.Hello(
             worker_id="rogue", incarnation=str(uuid.uuid4()), env_ids=["InvertedPendulum-v5"], protocol_version=1, max_envs=1)))
-        responses = stub.Session(iter(self.outbox.get, None), metadata=token)
-        threading.Thread(target=lambda: [self.inbox.put(m) for m in responses], daemon=True).start()
         self.closed = threading.Event()
+        responses = stub.Session(iter(self.outbox.get, None), metadata=token)
+        threading.Thread(target=self._read, args=(responses,), daemon=True).start()
         threading.Thread(target=self._heartbeat, daemon=True).start()
+
+    def _read(self, responses):
+        try:
+            for m in responses:
+                self.inbox.put(m)
+        except grpc.RpcError:
+            # close() cancels the stream; only an end the test did not ask for is news.
+            if not self.closed.is_set():
+                raise
 
     def _heartbeat(self):
         while not self.closed.wait(0.3):
