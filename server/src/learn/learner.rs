@@ -510,17 +510,20 @@ impl<'a> Learner<'a> {
     fn on_eval(&mut self, e: EvalOutcome) -> Result<bool, String> {
         // Logged at the env step the evaluated policy was taken at, and checkpointed
         // with that policy: training goes on while the workers evaluate.
-        let out = self.evals_out.remove(&e.policy_version);
-        let step = out.as_ref().map_or(self.steps, |o| o.step);
+        // The server forwards only results for a pending eval task of the exact
+        // version, so every result has its request; one without would have no step.
+        let Some(out) = self.evals_out.remove(&e.policy_version) else {
+            tracing::warn!(job = %self.job.id, policy = e.policy_version, "ignoring an evaluation that was not asked for");
+            return Ok(false);
+        };
+        let step = out.step;
         let n = e.returns.len().max(1) as f64;
         let mean = e.returns.iter().sum::<f64>() / n;
         let std = (e.returns.iter().map(|r| (r - mean).powi(2)).sum::<f64>() / n).sqrt();
         self.log.scalar("eval/return", step, mean).map_err(io)?;
         self.log.scalar("eval/return_std", step, std).map_err(io)?;
         self.log.scalar("eval/length", step, e.lengths.iter().map(|&l| l as f64).sum::<f64>() / n).map_err(io)?;
-        if let Some(o) = &out {
-            self.log.scalar("time/eval_s", step, o.requested.elapsed().as_secs_f64()).map_err(io)?;
-        }
+        self.log.scalar("time/eval_s", step, out.requested.elapsed().as_secs_f64()).map_err(io)?;
         if !e.successes.is_empty() {
             let rate = e.successes.iter().filter(|&&s| s).count() as f64 / e.successes.len() as f64;
             self.log.scalar("eval/success_rate", step, rate).map_err(io)?;
@@ -540,7 +543,7 @@ impl<'a> Learner<'a> {
         }
         tracing::info!(job = %self.job.id, env_steps = step, policy = e.policy_version, "eval return {mean:.1} ± {std:.1}");
         self.last_eval = Some(mean);
-        self.checkpoint(Some((mean, out.map(|o| o.weights))))?;
+        self.checkpoint(Some((mean, out.weights)))?;
         let is_final = self.final_version.is_some_and(|v| e.policy_version >= v);
         self.publish().map_err(io)?;
         Ok(is_final)
@@ -565,9 +568,9 @@ impl<'a> Learner<'a> {
 
     /// Writes a checkpoint of the training state at the current step. With an
     /// evaluation, `policy.safetensors` is the evaluated policy (what "best" means).
-    fn checkpoint(&mut self, eval: Option<(f64, Option<Arc<Vec<u8>>>)>) -> Result<(), String> {
+    fn checkpoint(&mut self, eval: Option<(f64, Arc<Vec<u8>>)>) -> Result<(), String> {
         let eval_return = eval.as_ref().map(|(r, _)| *r);
-        let actor = match eval.and_then(|(_, w)| w) {
+        let actor = match eval.map(|(_, w)| w) {
             Some(weights) => weights.as_ref().clone(),
             None => to_safetensors(&self.sac.actor_state(), None).map_err(|e| e.to_string())?,
         };
