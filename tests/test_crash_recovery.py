@@ -13,6 +13,7 @@ next start resumes it."""
 from __future__ import annotations
 
 import json
+import re
 import signal
 import time
 import tomllib
@@ -61,7 +62,11 @@ def test_an_irl_job_survives_two_server_kills_and_still_learns(server, start_wor
         wait_for(lambda: iterations_logged(server, job_id) >= after and checkpoints(server, job_id), 1200, f"iteration {after}")
         before = checkpoints(server, job_id)[-1]
         server.restart(signal.SIGKILL)
-        assert f"resuming from {server.data_dir / 'runs' / job_id / 'checkpoints' / before}" in server.log(), server.log()[-3000:]
+        # The job goes on between the listing and the kill, so it may resume from a
+        # newer checkpoint than `before`, never from an older one.
+        folder = re.escape(str(server.data_dir / "runs" / job_id / "checkpoints"))
+        resumed = re.findall(rf"resuming from {folder}/(step-\d+)", server.log())
+        assert len(resumed) == kill and resumed[-1] >= before, (before, resumed, server.log()[-3000:])
         wait_for(lambda: connected_workers(server) == 2, 60, f"the workers to reconnect after kill {kill}")
 
     job = wait_final(server, job_id, 2400)
