@@ -116,11 +116,11 @@ class Server:
         self._launch(self.addr)
         return code
 
-    def open_channel(self) -> grpc.Channel:
+    def open_channel(self, options=()) -> grpc.Channel:
         """A channel with no token (TLS if the server has it)."""
         if self.tls_ca is None:
-            return grpc.insecure_channel(self.addr)
-        return grpc.secure_channel(self.addr, grpc.ssl_channel_credentials(self.tls_ca.read_bytes()))
+            return grpc.insecure_channel(self.addr, options=options)
+        return grpc.secure_channel(self.addr, grpc.ssl_channel_credentials(self.tls_ca.read_bytes()), options=options)
 
     def client_env(self) -> dict[str, str]:
         """What the `stirl` CLI needs to reach this server."""

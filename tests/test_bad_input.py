@@ -2,15 +2,12 @@
 
 from __future__ import annotations
 
-import queue
-import threading
-import uuid
-
 import grpc
 import numpy as np
 from conftest import EXAMPLES, cli, connected_workers, get_job, wait_for
+from raw_session import INVERTED_PENDULUM, RawSession
 
-from stirl_worker.proto.stirl.v1 import jobs_pb2, worker_pb2, worker_pb2_grpc
+from stirl_worker.proto.stirl.v1 import jobs_pb2, worker_pb2
 
 SPEC = EXAMPLES / "sac" / "inverted_pendulum.toml"
 
@@ -51,75 +48,31 @@ def test_bad_specs_are_refused_with_the_field_named(server, start_worker, tmp_pa
     assert server.alive()
 
 
-class RogueWorker:
-    """Speaks the worker protocol by hand, to send batches a real worker never would."""
-
-    def __init__(self, server):
-        self.outbox: queue.Queue = queue.Queue()
-        self.inbox: queue.Queue = queue.Queue()
-        self.channel = server.open_channel()
-        stub = worker_pb2_grpc.WorkerServiceStub(self.channel)
-        token = [("authorization", f"Bearer {server.worker_token}")]
-        self.outbox.put(worker_pb2.WorkerMessage(hello=worker_pb2.Hello(
-            worker_id="rogue", incarnation=str(uuid.uuid4()), env_ids=["InvertedPendulum-v5"], protocol_version=1, max_envs=1)))
-        self.closed = threading.Event()
-        responses = stub.Session(iter(self.outbox.get, None), metadata=token)
-        threading.Thread(target=self._read, args=(responses,), daemon=True).start()
-        threading.Thread(target=self._heartbeat, daemon=True).start()
-
-    def _read(self, responses):
-        try:
-            for m in responses:
-                self.inbox.put(m)
-        except grpc.RpcError:
-            # close() cancels the stream; only an end the test did not ask for is news.
-            if not self.closed.is_set():
-                raise
-
-    def _heartbeat(self):
-        while not self.closed.wait(0.3):
-            self.outbox.put(worker_pb2.WorkerMessage(heartbeat=worker_pb2.Heartbeat()))
-
-    def expect(self, kind: str, timeout: float = 60):
-        while True:
-            msg = self.inbox.get(timeout=timeout)
-            if msg.WhichOneof("msg") == "assign" and msg.assign.kind == worker_pb2.TASK_KIND_DESCRIBE:
-                self.outbox.put(worker_pb2.WorkerMessage(env_description=worker_pb2.EnvDescription(
-                    task_id=msg.assign.task_id, env_id="InvertedPendulum-v5", obs_dim=4, act_dim=1, act_low=[-3], act_high=[3], max_episode_steps=1000)))
-            elif msg.WhichOneof("msg") == kind:
-                return getattr(msg, kind)
-
-    def send_batch(self, assign, seq: int, obs_dim: int, obs_fill: float = 0.0):
-        n = 10
-        obs = np.full((n, obs_dim), obs_fill, "<f4")
-        self.outbox.put(worker_pb2.WorkerMessage(batch=worker_pb2.TransitionBatch(
-            task_id=assign.task_id, job_id=assign.job_id, policy_version=0, seq=seq, n=n, obs_dim=obs_dim, act_dim=1,
-            obs=obs.tobytes(), next_obs=obs.tobytes(), actions=np.zeros((n, 1), "<f4").tobytes(),
-            rewards=np.ones(n, "<f4").tobytes(), terminated=bytes(n))))
-
-    def close(self):
-        self.closed.set()
-        self.outbox.put(None)
-        self.channel.close()
+def rogue_batch(assign, seq: int, obs_dim: int, obs_fill: float = 0.0) -> worker_pb2.WorkerMessage:
+    """A 10-transition InvertedPendulum batch whose observations are all `obs_fill`."""
+    n = 10
+    obs = np.full((n, obs_dim), obs_fill, "<f4")
+    return worker_pb2.WorkerMessage(batch=worker_pb2.TransitionBatch(
+        task_id=assign.task_id, job_id=assign.job_id, policy_version=0, seq=seq, n=n, obs_dim=obs_dim, act_dim=1,
+        obs=obs.tobytes(), next_obs=obs.tobytes(), actions=np.zeros((n, 1), "<f4").tobytes(),
+        rewards=np.ones(n, "<f4").tobytes(), terminated=bytes(n)))
 
 
 def test_bad_batches_are_refused_and_the_job_goes_on(server, start_worker, tmp_path):
-    rogue = RogueWorker(server)
+    rogue = RawSession(server, "rogue", env=INVERTED_PENDULUM)
     try:
         wait_for(lambda: connected_workers(server) == 1, 30, "the rogue worker to connect")
         spec = spec_with(tmp_path, "s.toml", SPEC.read_text().replace("total_env_steps = 30000", "total_env_steps = 3000"))
         job_id = cli(server, "submit", str(spec)).stdout.strip()
-        assign = rogue.expect("assign")
-        while assign.kind != worker_pb2.TASK_KIND_COLLECT:
-            assign = rogue.expect("assign")
+        assign = rogue.collect_assign()
         rogue.expect("credits")
 
-        rogue.send_batch(assign, seq=0, obs_dim=5)
+        rogue.send(rogue_batch(assign, seq=0, obs_dim=5))
         rejected = rogue.expect("rejected")
         assert rejected.reason == "batch observation width 5 does not match the env's obs_dim 4"
 
         # A refused batch still uses up its sequence number.
-        rogue.send_batch(assign, seq=1, obs_dim=4, obs_fill=float("nan"))
+        rogue.send(rogue_batch(assign, seq=1, obs_dim=4, obs_fill=float("nan")))
         rejected = rogue.expect("rejected")
         assert rejected.reason == "batch field `obs` holds a non-finite value (NaN or inf) in transition 0"
 

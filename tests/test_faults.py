@@ -14,28 +14,26 @@ from __future__ import annotations
 
 import json
 import os
-import queue
 import random
 import re
 import socket
 import threading
 import time
-import uuid
 from pathlib import Path
 
 import grpc
 import numpy as np
 import pytest
 from conftest import FINAL, Server, Worker, cli, connected_workers, get_job, metric_value, wait_final, wait_for
+from raw_session import POINT_MAZE, MiB, RawSession
 
 from stirl_worker.proto.stirl.v1 import jobs_pb2, worker_pb2
 
-ENV = "stirl/PointMaze-v0"  # cheap to step; obs (x, y, vx, vy), 2 actions, 100-step episodes
-OBS_DIM, ACT_DIM, EPISODE_STEPS = 4, 2, 100
+# PointMaze is cheap to step; obs (x, y, vx, vy), 2 actions, 100-step episodes.
+ENV, OBS_DIM, ACT_DIM, EPISODE_STEPS = POINT_MAZE.env_id, POINT_MAZE.obs_dim, POINT_MAZE.act_dim, POINT_MAZE.max_episode_steps
 BATCH_STEPS = 200  # the rollout.batch_steps default: two whole episodes per batch
 LEARNING_STARTS = 1000
 UTD = 0.25
-MiB = 1 << 20
 GRPC_LIMIT = 16 * MiB  # server.rs MAX_MESSAGE_BYTES
 BATCH_LIMIT = 4 * MiB  # server.rs MAX_BATCH_BYTES, announced in Welcome.max_message_bytes
 
@@ -225,13 +223,6 @@ def test_many_random_worker_kills_during_a_long_sac_job(server, tmp_path):
 
 # --- workers that send garbage, oversized or wrong-shaped messages, or go silent --------------
 
-SESSION = "/stirl.v1.WorkerService/Session"
-
-
-def encode(msg) -> bytes:
-    return msg if isinstance(msg, bytes) else msg.SerializeToString()
-
-
 def varint(n: int) -> bytes:
     out = bytearray()
     while True:
@@ -239,88 +230,6 @@ def varint(n: int) -> bytes:
         out.append(byte | (0x80 if n else 0))
         if not n:
             return bytes(out)
-
-
-class RawSession:
-    """One WorkerService.Session spoken by hand, to send what a real worker never would:
-    raw bytes, bad batches, or nothing at all. Counts the credits it is granted and can
-    answer DESCRIBE tasks for PointMaze."""
-
-    def __init__(self, server: Server, worker_id: str, *, hello: bool = True, heartbeat: bool = True, describe: bool = True):
-        self.worker_id = worker_id
-        self.incarnation = str(uuid.uuid4())
-        self.describe = describe
-        self.channel = grpc.insecure_channel(
-            server.addr, options=[("grpc.max_send_message_length", 64 * MiB), ("grpc.max_receive_message_length", 64 * MiB)]
-        )
-        self.outbox: queue.Queue = queue.Queue()
-        self.inbox: queue.Queue = queue.Queue()
-        self.credits = 0  # batches granted
-        self.ended = threading.Event()
-        self.status: tuple[grpc.StatusCode, str] | None = None
-        self.quiet = threading.Event()
-        if hello:
-            self.send(worker_pb2.WorkerMessage(hello=worker_pb2.Hello(
-                worker_id=worker_id, incarnation=self.incarnation, env_ids=[ENV], protocol_version=1, max_envs=1)))
-        call = self.channel.stream_stream(SESSION, request_serializer=encode, response_deserializer=worker_pb2.ServerMessage.FromString)
-        self.responses = call(iter(self.outbox.get, None), metadata=[("authorization", f"Bearer {server.worker_token}")])
-        threading.Thread(target=self._read, daemon=True).start()
-        if heartbeat:
-            threading.Thread(target=self._heartbeat, daemon=True).start()
-
-    def send(self, msg) -> None:
-        self.outbox.put(msg)
-
-    def go_silent(self) -> None:
-        """No more heartbeats; the stream stays open."""
-        self.quiet.set()
-
-    def _heartbeat(self) -> None:
-        while not self.quiet.wait(0.3):
-            self.send(worker_pb2.WorkerMessage(heartbeat=worker_pb2.Heartbeat()))
-
-    def _read(self) -> None:
-        try:
-            for m in self.responses:
-                kind = m.WhichOneof("msg")
-                if kind == "credits":
-                    self.credits += m.credits.batches
-                if kind == "assign" and m.assign.kind == worker_pb2.TASK_KIND_DESCRIBE and self.describe:
-                    self.send(worker_pb2.WorkerMessage(env_description=worker_pb2.EnvDescription(
-                        task_id=m.assign.task_id, env_id=ENV, obs_dim=OBS_DIM, act_dim=ACT_DIM,
-                        act_low=[-1.0] * ACT_DIM, act_high=[1.0] * ACT_DIM, max_episode_steps=EPISODE_STEPS)))
-                self.inbox.put(m)
-            self.status = (grpc.StatusCode.OK, "")
-        except grpc.RpcError as e:
-            self.status = (e.code(), e.details() or "")
-        finally:
-            self.ended.set()
-
-    def expect(self, kind: str, timeout: float = 60, where=lambda m: True):
-        """The next server message of `kind` (skipping others) that satisfies `where`."""
-        deadline = time.time() + timeout
-        skipped = []
-        while True:
-            try:
-                msg = self.inbox.get(timeout=max(0.01, deadline - time.time()))
-            except queue.Empty:
-                raise AssertionError(f"{self.worker_id}: no {kind} within {timeout} s (skipped {skipped}, stream status {self.status})") from None
-            got = msg.WhichOneof("msg")
-            if got == kind and where(getattr(msg, kind)):
-                return getattr(msg, kind)
-            skipped.append(got)
-
-    def collect_assign(self, timeout: float = 60) -> worker_pb2.Assign:
-        return self.expect("assign", timeout, lambda a: a.kind == worker_pb2.TASK_KIND_COLLECT)
-
-    def wait_end(self, timeout: float) -> tuple[grpc.StatusCode, str]:
-        assert self.ended.wait(timeout), f"{self.worker_id}: the server did not end the session within {timeout} s"
-        return self.status
-
-    def close(self) -> None:
-        self.quiet.set()
-        self.outbox.put(None)
-        self.channel.close()
 
 
 def batch(assign: worker_pb2.Assign, seq: int, n: int = 10, seed: int = 0, **fields) -> worker_pb2.TransitionBatch:
