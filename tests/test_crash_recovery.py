@@ -1,8 +1,8 @@
 """Crash recovery: the server is SIGKILLed twice during an IRL job on PointMaze and
 restarted on the same data folder; the job resumes from its newest checkpoint each
 time, finishes with every IRL iteration and evaluation logged exactly once, and
-still learns: a normalized score >= 0.7 (ALGORITHMS.md §7; PointMaze returns are
-negative, so this is its "eval ratio"; issue 5 asks 0.8, see SCORE_BAR) at the
+still learns: a normalized score >= 0.8 (ALGORITHMS.md §7; PointMaze returns are
+negative, so this is its "eval ratio", and 0.8 is the bar without kills) at the
 job's final deterministic evaluation. It also prints the best checkpoint's score on fresh seeds
 (tests/point_maze_eval.py). Budget and seeds are the examples': the SAC expert
 (examples/sac/point_maze_expert.toml, 30 000 steps), 1 collected trajectory, and
@@ -28,10 +28,11 @@ from stirl_worker.proto.stirl.v1 import jobs_pb2
 IRL_EXAMPLE = EXAMPLES / "irl" / "point_maze_st_irl.toml"
 ITERATIONS = tomllib.loads(IRL_EXAMPLE.read_text())["irl"]["iterations"]
 KILL_AFTER = (ITERATIONS // 4, 3 * ITERATIONS // 5)
-# Issue 5 asks 0.8. At 250 iterations 6 of 7 runs ended at 0.82-0.98 and one at
-# 0.79 (README, "ST-IRL on PointMaze"), so CI asserts 0.7: a run that learns slowly
-# must not fail CI, and one that did not learn (0.41 under the wall) still does.
-SCORE_BAR = 0.7
+# The same bar as without kills. With the example's sac.target_entropy = 0 the
+# three runs of this test ended at 0.89, 0.92 and 0.92, and the two whose curves
+# were kept stayed >= 0.89 over their last 50 evaluations (README, "ST-IRL on
+# PointMaze"); a run that does not learn ends near 0.4, under the wall.
+SCORE_BAR = 0.8
 
 
 def rows(server, job_id):
