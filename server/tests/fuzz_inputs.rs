@@ -10,7 +10,7 @@
 //!
 //! Each property runs `PROPTEST_CASES` cases (a small per-property default keeps
 //! the whole file at a few seconds in a debug build). Long run, see README "Fuzzing":
-//! `PROPTEST_CASES=200000 cargo test --release -p stirl-server --test fuzz_inputs`.
+//! `PROPTEST_CASES=300000 cargo test -p stirl-server --test fuzz_inputs -- --nocapture`.
 //! Each property prints its seed; a failure prints the shrunk input, and
 //! `PROPTEST_RNG_SEED=<seed> PROPTEST_CASES=<n>` replays the run.
 
@@ -97,6 +97,7 @@ mod spec_fuzz {
         ("sac", "gamma", Ty::F64),
         ("sac", "tau", Ty::F64),
         ("sac", "alpha", Ty::F64),
+        ("sac", "auto_alpha", Ty::Bool),
         ("sac", "initial_alpha", Ty::F64),
         ("sac", "target_entropy", Ty::F64),
         ("sac", "learning_starts", Ty::U64),
@@ -124,6 +125,8 @@ mod spec_fuzz {
         ("irl", "constraint", Ty::Constraint),
         ("irl", "divergence", Ty::Divergence),
         ("irl", "reward_source", Ty::Source),
+        ("irl", "reward_scale", Ty::F64),
+        ("irl", "normalize_obs", Ty::Bool),
         ("critic", "optimizer", Ty::Optimizer),
         ("critic", "lr", Ty::F64),
         ("critic", "weight_decay", Ty::F64),
@@ -132,16 +135,23 @@ mod spec_fuzz {
         ("critic", "blocks", Ty::U32),
         ("critic", "hidden", Ty::U32),
         ("reward", "hidden", Ty::U32),
+        ("reward", "checkpoint", Ty::Text),
         ("collect", "job", Ty::Text),
         ("collect", "checkpoint", Ty::Text),
         ("collect", "episodes", Ty::U32),
         ("collect", "deterministic", Ty::Bool),
+        ("collect", "random", Ty::Bool),
     ];
     const SECTIONS: &[&str] = &["sac", "rollout", "eval", "learner", "irl", "critic", "reward", "collect"];
 
+    /// FIELDS as the keys a spec writes (`section.key`, or `key` at the top).
+    pub fn field_keys() -> BTreeSet<String> {
+        FIELDS.iter().map(|(sec, key, _)| if sec.is_empty() { key.to_string() } else { format!("{sec}.{key}") }).collect()
+    }
+
     /// The names a `SpecError` may give: every dotted key and every section.
     fn known_fields() -> BTreeSet<String> {
-        let mut s: BTreeSet<String> = FIELDS.iter().map(|(sec, key, _)| if sec.is_empty() { key.to_string() } else { format!("{sec}.{key}") }).collect();
+        let mut s = field_keys();
         s.extend(SECTIONS.iter().map(|s| s.to_string()));
         s
     }
@@ -469,6 +479,47 @@ mod spec_fuzz {
     pub fn known() -> BTreeSet<String> {
         known_fields()
     }
+
+    /// Every key a TOML spec can hold, read off `jobs.proto` (the TOML deserializes into
+    /// its `JobSpec`): JobSpec's scalar fields, and `section.key` for the fields of
+    /// each sub-message JobSpec holds.
+    pub fn proto_keys() -> BTreeSet<String> {
+        let proto = include_str!("../../proto/stirl/v1/jobs.proto");
+        let mut messages: Vec<(String, Vec<(String, String)>)> = Vec::new();
+        for line in proto.lines().map(str::trim) {
+            if let Some(name) = line.strip_prefix("message ").and_then(|l| l.strip_suffix(" {")) {
+                messages.push((name.to_string(), Vec::new()));
+            } else if let (Some((_, fields)), Some((decl, _))) = (messages.last_mut(), line.split_once(" = ")) {
+                let words: Vec<&str> = decl.split_whitespace().filter(|w| !["optional", "repeated"].contains(w)).collect();
+                if let [ty, name] = words[..] {
+                    fields.push((ty.to_string(), name.to_string()));
+                }
+            }
+        }
+        let fields_of = |msg: &str| messages.iter().find(|(m, _)| m == msg).map(|(_, f)| f.clone()).unwrap_or_default();
+        let mut keys = BTreeSet::new();
+        for (ty, name) in fields_of("JobSpec") {
+            let sub = fields_of(&ty);
+            if sub.is_empty() {
+                keys.insert(name);
+            } else {
+                keys.extend(sub.iter().map(|(_, key)| format!("{name}.{key}")));
+            }
+        }
+        keys
+    }
+}
+
+/// The spec fuzzers draw keys from FIELDS, so a key missing there is never fuzzed
+/// (and an error naming it is wrongly reported as naming no field).
+#[test]
+fn spec_fuzz_covers_every_spec_key() {
+    let fields = spec_fuzz::field_keys();
+    let proto = spec_fuzz::proto_keys();
+    assert!(proto.len() > 50, "read only {} keys off jobs.proto: {proto:?}", proto.len());
+    let missing: Vec<_> = proto.difference(&fields).collect();
+    let stale: Vec<_> = fields.difference(&proto).collect();
+    assert!(missing.is_empty() && stale.is_empty(), "spec_fuzz::FIELDS lacks {missing:?} and has {stale:?}, which jobs.proto does not");
 }
 
 #[test]
