@@ -202,7 +202,8 @@ def run_kill_job(server: Server, tmp_path: Path, kills_wanted: int, seed: int) -
             f"\n{len(killed)} kills in {kill_s:.1f} s (seed {seed}), job {job_id} done {time.time() - started:.1f} s after the "
             f"first worker started: {figures['env_steps']} env steps == budget, {figures['updates']} updates, "
             f"evals at {figures['evals']}, {figures['episodes']} training episodes, all distinct; workers logged "
-            f"{sent} transitions sent, {lost} of them died with a killed worker; "
+            f"{sent} transitions sent ({lost:+d} against the budget: logged by killed workers but never arrived, "
+            f"or, when negative, sent by them unlogged); "
             f"{log.count('worker connected')} sessions, {len(expired)} leases expired"
         )
     finally:
