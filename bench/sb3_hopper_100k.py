@@ -22,7 +22,7 @@ import gymnasium as gym
 import numpy as np
 import stable_baselines3
 import torch
-from stable_baselines3 import SAC
+from sb3_common import hopper_sac
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.evaluation import evaluate_policy
 from stable_baselines3.common.monitor import Monitor
@@ -58,24 +58,7 @@ def main() -> None:
     args = parser.parse_args()
 
     torch.set_num_threads(args.threads)
-    model = SAC(
-        "MlpPolicy",
-        gym.make("Hopper-v5"),
-        learning_rate=3e-4,
-        buffer_size=1_000_000,
-        learning_starts=10_000,
-        batch_size=256,
-        tau=0.005,
-        gamma=0.99,
-        train_freq=1,
-        gradient_steps=1,
-        ent_coef="auto_1.0",
-        target_entropy="auto",
-        policy_kwargs={"net_arch": [256, 256]},
-        device="cpu",
-        seed=args.seed,
-        verbose=0,
-    )
+    model = hopper_sac(seed=args.seed, lr=3e-4, batch_size=256, learning_starts=10_000, ent_coef="auto_1.0")
     evaluate = Evaluate(Monitor(gym.make("Hopper-v5")), args.seed)
     started = time.perf_counter()
     model.learn(total_timesteps=args.steps, callback=evaluate)

@@ -17,10 +17,9 @@ from __future__ import annotations
 import argparse
 import time
 
-import gymnasium as gym
 import stable_baselines3
 import torch
-from stable_baselines3 import SAC
+from sb3_common import hopper_sac
 from stable_baselines3.common.callbacks import BaseCallback
 
 LEARNING_STARTS = 1_000
@@ -47,24 +46,7 @@ def main() -> None:
     args = parser.parse_args()
 
     torch.set_num_threads(args.threads)
-    model = SAC(
-        "MlpPolicy",
-        gym.make("Hopper-v5"),
-        learning_rate=1e-3,
-        buffer_size=1_000_000,
-        learning_starts=LEARNING_STARTS,
-        batch_size=100,
-        tau=0.005,
-        gamma=0.99,
-        train_freq=1,
-        gradient_steps=1,
-        ent_coef=0.2,
-        target_update_interval=1,
-        policy_kwargs={"net_arch": [256, 256]},
-        device="cpu",
-        seed=args.seed,
-        verbose=0,
-    )
+    model = hopper_sac(seed=args.seed, lr=1e-3, batch_size=100, learning_starts=LEARNING_STARTS, ent_coef=0.2)
     clock = StartClock()
     model.learn(total_timesteps=LEARNING_STARTS + args.steps, callback=clock)
     seconds = time.perf_counter() - clock.start

@@ -17,9 +17,9 @@ from __future__ import annotations
 import argparse
 import time
 
-import gymnasium as gym
 import numpy as np
 import torch
+from sb3_common import hopper_sac
 from stable_baselines3 import SAC
 from stable_baselines3.common.logger import Logger
 
@@ -56,25 +56,7 @@ def main() -> None:
     if args.threads is not None:
         torch.set_num_threads(args.threads)
 
-    model = SAC(
-        "MlpPolicy",
-        gym.make("Hopper-v5"),
-        learning_rate=3e-4,
-        buffer_size=1_000_000,
-        learning_starts=0,
-        batch_size=BATCH,
-        tau=0.005,
-        gamma=0.99,
-        train_freq=1,
-        gradient_steps=1,
-        ent_coef="auto_1.0",
-        target_update_interval=1,
-        target_entropy=-3.0,
-        policy_kwargs={"net_arch": [256, 256]},
-        device="cpu",
-        seed=args.seed,
-        verbose=0,
-    )
+    model = hopper_sac(seed=args.seed, lr=3e-4, batch_size=BATCH, learning_starts=0, ent_coef="auto_1.0", target_entropy=-3.0)
     # train() records its losses; a logger with no outputs keeps them in memory only.
     model.set_logger(Logger(folder=None, output_formats=[]))
     fill_replay(model, TRANSITIONS)
