@@ -29,9 +29,10 @@ IRL_EXAMPLE = EXAMPLES / "irl" / "point_maze_st_irl.toml"
 ITERATIONS = tomllib.loads(IRL_EXAMPLE.read_text())["irl"]["iterations"]
 KILL_AFTER = (ITERATIONS // 4, 3 * ITERATIONS // 5)
 # The same bar as without kills. With the example's sac.target_entropy = 0 the
-# three runs of this test ended at 0.89, 0.92 and 0.92, and the two whose curves
-# were kept stayed >= 0.89 over their last 50 evaluations (README, "ST-IRL on
-# PointMaze"); a run that does not learn ends near 0.4, under the wall.
+# five runs of this test (two of them fresh-clone CI runs) ended at 0.89 to 0.96;
+# of the last 50 evaluations of the four whose curves were kept, one in 200 fell
+# below 0.8, at 0.7999 (README, "ST-IRL on PointMaze"). A run that does not learn
+# ends near 0.4, under the wall.
 SCORE_BAR = 0.8
 
 
