@@ -29,10 +29,10 @@ IRL_EXAMPLE = EXAMPLES / "irl" / "point_maze_st_irl.toml"
 ITERATIONS = tomllib.loads(IRL_EXAMPLE.read_text())["irl"]["iterations"]
 KILL_AFTER = (ITERATIONS // 4, 3 * ITERATIONS // 5)
 # The same bar as without kills. With the example's sac.target_entropy = 0 the
-# five runs of this test (two of them fresh-clone CI runs) ended at 0.89 to 0.96;
-# of the last 50 evaluations of the four whose curves were kept, one in 200 fell
-# below 0.8, at 0.7999 (README, "ST-IRL on PointMaze"). A run that does not learn
-# ends near 0.4, under the wall.
+# six runs of this test (three of them fresh-clone CI runs) ended at 0.86 to 0.96,
+# but single evaluations still dip: of the last 50 of the five runs whose curves
+# were kept, 10 in 250 fell below 0.8 (lowest 0.76; README, "ST-IRL on
+# PointMaze"). A run that does not learn ends near 0.4, under the wall.
 SCORE_BAR = 0.8
 
 
