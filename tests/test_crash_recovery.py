@@ -29,10 +29,11 @@ IRL_EXAMPLE = EXAMPLES / "irl" / "point_maze_st_irl.toml"
 ITERATIONS = tomllib.loads(IRL_EXAMPLE.read_text())["irl"]["iterations"]
 KILL_AFTER = (ITERATIONS // 4, 3 * ITERATIONS // 5)
 # The same bar as without kills. With the example's sac.target_entropy = 0 the
-# six runs of this test (three of them fresh-clone CI runs) ended at 0.86 to 0.96,
-# but single evaluations still dip: of the last 50 of the five runs whose curves
-# were kept, 10 in 250 fell below 0.8 (lowest 0.76; README, "ST-IRL on
-# PointMaze"). A run that does not learn ends near 0.4, under the wall.
+# seven runs of this test (four of them in CI runs) ended at 0.86 to 1.14, but the
+# policy still switches mode late in a run now and then: of the last 50
+# evaluations of the six runs whose curves were kept, 26 in 300 fell below 0.8,
+# 16 of them in one stretch at 0.52-0.61 (README, "ST-IRL on PointMaze"). A run
+# that does not learn ends near 0.4, under the wall.
 SCORE_BAR = 0.8
 
 
