@@ -150,7 +150,7 @@ mod spec_fuzz {
     }
 
     /// The names a `SpecError` may give: every dotted key and every section.
-    fn known_fields() -> BTreeSet<String> {
+    pub fn known() -> BTreeSet<String> {
         let mut s = field_keys();
         s.extend(SECTIONS.iter().map(|s| s.to_string()));
         s
@@ -474,10 +474,6 @@ mod spec_fuzz {
             }
             Err(e) => check_spec_error(&e, known),
         }
-    }
-
-    pub fn known() -> BTreeSet<String> {
-        known_fields()
     }
 
     /// Every key a TOML spec can hold, read off `jobs.proto` (the TOML deserializes into
