@@ -5,6 +5,7 @@
 use crate::{download_artifact, Client};
 use anyhow::Context;
 use stirl_server::irl::nets::RewardNet;
+use stirl_server::irl::obs_norm::{maybe_apply, ObsNorm};
 use stirl_server::store::checkpoint::{Manifest, RewardManifest};
 use tch::{nn, Device, Tensor};
 
@@ -26,13 +27,14 @@ pub fn load_reward(bytes: &[u8], obs_dim: i64, hidden: i64) -> anyhow::Result<(n
     Ok((vs, net))
 }
 
-/// `r_θ` of `M × d` flattened states.
-pub fn score(net: &RewardNet, states: &[f32], obs_dim: usize) -> anyhow::Result<Vec<f64>> {
+/// `r_θ` of `M × d` flattened states, normalised first with `norm` when the
+/// reward was learned on normalised states.
+pub fn score(net: &RewardNet, norm: Option<&ObsNorm>, states: &[f32], obs_dim: usize) -> anyhow::Result<Vec<f64>> {
     if states.is_empty() {
         return Ok(vec![]);
     }
     let x = Tensor::from_slice(states).view([(states.len() / obs_dim) as i64, obs_dim as i64]);
-    let out = tch::no_grad(|| net.forward(&x));
+    let out = tch::no_grad(|| net.forward(&maybe_apply(norm, &x)));
     Ok(Vec::<f32>::try_from(&out).context("reading r_θ")?.into_iter().map(f64::from).collect())
 }
 
@@ -43,12 +45,13 @@ pub struct LearnedReward {
     /// Owns `net`'s weights.
     pub vs: nn::VarStore,
     pub net: RewardNet,
+    pub norm: Option<ObsNorm>,
 }
 
 impl LearnedReward {
     /// `r_θ` of `M × obs_dim` flattened states.
     pub fn score(&self, states: &[f32]) -> anyhow::Result<Vec<f64>> {
-        score(&self.net, states, self.manifest.obs_dim as usize)
+        score(&self.net, self.norm.as_ref(), states, self.manifest.obs_dim as usize)
     }
 }
 
@@ -59,7 +62,8 @@ pub async fn fetch(client: &mut Client, job_id: &str, checkpoint: &str) -> anyho
     let reward = manifest.reward.clone().with_context(|| format!("checkpoint {checkpoint} has no reward section in its manifest"))?;
     let bytes = download_artifact(client, job_id, &format!("checkpoints/{checkpoint}/reward.safetensors")).await?;
     let (vs, net) = load_reward(&bytes, manifest.obs_dim as i64, reward.hidden as i64)?;
-    Ok(LearnedReward { manifest, reward, vs, net })
+    let norm = reward.obs_norm.as_ref().map(|s| ObsNorm::from_stats(s, manifest.obs_dim, Device::Cpu)).transpose().map_err(|e| anyhow::anyhow!("checkpoint {checkpoint}: {e}"))?;
+    Ok(LearnedReward { manifest, reward, vs, net, norm })
 }
 
 #[cfg(test)]
@@ -75,7 +79,14 @@ mod tests {
         let (_vs2, loaded) = load_reward(&bytes, 3, 8).unwrap();
         let states = [0.1f32, -0.2, 0.3, 1.0, 2.0, -3.0];
         let want: Vec<f64> = Vec::<f32>::try_from(&tch::no_grad(|| net.forward(&Tensor::from_slice(&states).view([2, 3])))).unwrap().into_iter().map(f64::from).collect();
-        assert_eq!(score(&loaded, &states, 3).unwrap(), want);
+        assert_eq!(score(&loaded, None, &states, 3).unwrap(), want);
+        // A reward learned on normalised states is scored on normalised states.
+        let stats = stirl_server::store::checkpoint::ObsNormStats { mean: vec![0.1, 0.0, 1.0], std: vec![0.5, 2.0, 4.0] };
+        let norm = ObsNorm::from_stats(&stats, 3, Device::Cpu).unwrap();
+        let by_hand = [0.0f32, -0.1, -0.175, 1.8, 1.0, -1.0];
+        let want: Vec<f64> = Vec::<f32>::try_from(&tch::no_grad(|| net.forward(&Tensor::from_slice(&by_hand).view([2, 3])))).unwrap().into_iter().map(f64::from).collect();
+        let got = score(&loaded, Some(&norm), &states, 3).unwrap();
+        assert!(got.iter().zip(&want).all(|(g, w)| (g - w).abs() < 1e-6), "{got:?} vs {want:?}");
         let err = load_reward(&bytes, 3, 16).err().unwrap().to_string();
         assert!(err.contains("expected [16, 3]") || err.contains("expected [16, 16]") || err.contains("expected [1, 16]") || err.contains("expected [16]"), "{err}");
     }

@@ -5,6 +5,7 @@
 
 use super::discriminator::{bce_loss, AdversarialReward};
 use super::nets::TanhMlp;
+use super::obs_norm::{maybe_apply, ObsNorm};
 use super::wasserstein::gradient_penalty;
 use crate::jobs::spec::{Algorithm, IrlSettings};
 use crate::learn::optim::{copy_named, OptimConfig, Optimizer};
@@ -18,8 +19,7 @@ pub struct AdversarialTrainer {
     opt: Optimizer,
     /// `[N, d]` expert states, normalised when `normalize_obs`.
     expert: Tensor,
-    /// Expert mean and std (`[d]`), when normalising.
-    norm: Option<(Tensor, Tensor)>,
+    norm: Option<ObsNorm>,
     reward: AdversarialReward,
     scale: f64,
     lambda: f64,
@@ -30,12 +30,7 @@ impl AdversarialTrainer {
     /// `expert` holds `[N_E, T, d]` states.
     pub fn new(settings: &IrlSettings, expert: &Tensor, device: Device) -> Self {
         let flat = expert.flatten(0, 1).to_kind(Kind::Float).to_device(device);
-        let norm = settings.normalize_obs.then(|| {
-            let mean = flat.mean_dim(0, false, Kind::Float);
-            // A constant expert coordinate would divide by zero.
-            let std = flat.std_dim(0, false, false).clamp_min(1e-6);
-            (mean, std)
-        });
+        let norm = settings.normalize_obs.then(|| ObsNorm::from_expert(&flat));
         let vs = nn::VarStore::new(device);
         let net = TanhMlp::new(&vs.root(), flat.size()[1], settings.critic.hidden as i64, settings.critic.blocks as usize);
         let opt = Optimizer::new(&vs, OptimConfig::adam(settings.critic.lr).with_weight_decay(settings.critic.weight_decay));
@@ -46,10 +41,7 @@ impl AdversarialTrainer {
     }
 
     fn normalize(&self, obs: &Tensor) -> Tensor {
-        match &self.norm {
-            Some((mean, std)) => (obs - mean) / std,
-            None => obs.shallow_clone(),
-        }
+        maybe_apply(self.norm.as_ref(), obs)
     }
 
     /// One discriminator step on the SAC batch's states against as many expert

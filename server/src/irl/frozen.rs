@@ -2,6 +2,7 @@
 //! finding it, checking it fits the target env, and scoring states with it.
 
 use crate::irl::nets::RewardNet;
+use crate::irl::obs_norm::{maybe_apply, ObsNorm};
 use crate::jobs::service::Service;
 use crate::store::checkpoint::{Manifest, RewardManifest};
 use std::path::{Path, PathBuf};
@@ -64,15 +65,19 @@ pub fn check_fits(ckpt: &RewardCheckpoint, reference: &str, env: &str, obs_dim: 
     Ok(())
 }
 
-/// The frozen `r_θ`, on the learner's device.
+/// The frozen `r_θ`, on the learner's device, with the observation
+/// normalisation it was learned with.
 pub struct FrozenReward {
     _vs: nn::VarStore,
     net: RewardNet,
+    norm: Option<ObsNorm>,
 }
 
 impl FrozenReward {
     pub fn load(ckpt: &RewardCheckpoint, device: Device) -> Result<Self, String> {
-        Self::from_file(&ckpt.dir.join(REWARD_FILE), ckpt.manifest.obs_dim as i64, ckpt.reward.hidden as i64, device)
+        let obs_dim = ckpt.manifest.obs_dim;
+        let norm = ckpt.reward.obs_norm.as_ref().map(|s| ObsNorm::from_stats(s, obs_dim, device)).transpose().map_err(|e| format!("{}: {e}", ckpt.dir.join("manifest.json").display()))?;
+        Ok(Self { norm, ..Self::from_file(&ckpt.dir.join(REWARD_FILE), obs_dim as i64, ckpt.reward.hidden as i64, device)? })
     }
 
     fn from_file(path: &Path, obs_dim: i64, hidden: i64, device: Device) -> Result<Self, String> {
@@ -80,12 +85,12 @@ impl FrozenReward {
         let net = RewardNet::new(&vs.root(), obs_dim, hidden);
         vs.load(path).map_err(|e| format!("cannot load the reward {}: {e}", path.display()))?;
         vs.freeze();
-        Ok(Self { _vs: vs, net })
+        Ok(Self { _vs: vs, net, norm: None })
     }
 
     /// `r_θ(s)` of `[n, d]` states, shape `[n]`.
     pub fn score(&self, obs: &Tensor) -> Tensor {
-        tch::no_grad(|| self.net.forward(obs))
+        tch::no_grad(|| self.net.forward(&maybe_apply(self.norm.as_ref(), obs)))
     }
 }
 
@@ -118,5 +123,34 @@ mod tests {
         let want = tch::no_grad(|| net.forward(&obs));
         assert!(frozen.score(&obs).allclose(&want, 0.0, 0.0, false));
         assert!(FrozenReward::from_file(&path, 4, 8, Device::Cpu).is_err(), "a wrong width must not load");
+    }
+
+    /// A reward learned on normalised states scores `r_θ((s - mean) / std)`, with
+    /// the statistics its manifest carries; statistics of the wrong width refuse to load.
+    #[test]
+    fn a_normalised_reward_scores_the_states_it_was_learned_on() {
+        use crate::store::checkpoint::ObsNormStats;
+        let vs = nn::VarStore::new(Device::Cpu);
+        let net = RewardNet::new(&vs.root(), 2, 8);
+        let dir = tempfile::tempdir().unwrap();
+        let named: Vec<(String, Tensor)> = vs.variables().into_iter().collect();
+        std::fs::write(dir.path().join(REWARD_FILE), to_safetensors(&named, None).unwrap()).unwrap();
+        let stats = ObsNormStats { mean: vec![1.0, -2.0], std: vec![0.5, 4.0] };
+        let reward = RewardManifest { algorithm: "st-irl".into(), hidden: 8, dataset: "d-1".into(), expert_trajs: 1, iteration: 3, obs_norm: Some(stats) };
+        let manifest = Manifest {
+            job_id: "j-1".into(), env: "stirl/PointMaze-v0".into(), obs_dim: 2, act_dim: 2, hidden: vec![8], env_steps: 1, updates: 0,
+            policy_version: 0, alpha: 0.2, eval_return: None, reward: Some(reward.clone()), files: vec![],
+        };
+        let ckpt = RewardCheckpoint { dir: dir.path().to_path_buf(), manifest, reward };
+        let frozen = FrozenReward::load(&ckpt, Device::Cpu).unwrap();
+        // (2, 2) normalises to ((2-1)/0.5, (2+2)/4) = (2, 1).
+        let got = frozen.score(&Tensor::from_slice(&[2.0f32, 2.0]).view([1, 2]));
+        let want = tch::no_grad(|| net.forward(&Tensor::from_slice(&[2.0f32, 1.0]).view([1, 2])));
+        assert!(got.allclose(&want, 1e-6, 1e-6, false), "{got:?} vs {want:?}");
+
+        let mut narrow = ckpt;
+        narrow.reward.obs_norm = Some(ObsNormStats { mean: vec![0.0], std: vec![1.0] });
+        let err = FrozenReward::load(&narrow, Device::Cpu).err().unwrap();
+        assert!(err.ends_with("manifest.json: obs_norm holds 1 means and 1 stds for 2-wide observations"), "{err}");
     }
 }

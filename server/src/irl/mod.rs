@@ -6,5 +6,6 @@ pub mod covariance;
 pub mod discriminator;
 pub mod frozen;
 pub mod nets;
+pub mod obs_norm;
 pub mod trainer;
 pub mod wasserstein;

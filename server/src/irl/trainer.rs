@@ -5,10 +5,12 @@
 use super::covariance::{covariance_loss, maxent_loss};
 use super::discriminator::bce_loss;
 use super::nets::{ResNet, RewardNet, OUTPUT_CLAMP};
+use super::obs_norm::{maybe_apply, ObsNorm};
 use super::wasserstein::{clip_weights, critic_loss, gradient_penalty};
 use crate::jobs::spec::{Algorithm, Constraint, IrlSettings, RewardSource};
 use crate::learn::optim::{copy_named, OptimConfig, Optimizer, Rule};
 use crate::metrics::timing::timed;
+use crate::store::checkpoint::ObsNormStats;
 use rand::seq::index::sample;
 use rand::Rng;
 use tch::{nn, Device, Kind, Tensor};
@@ -38,8 +40,11 @@ pub struct IrlTrainer {
     pub critic_vs: nn::VarStore,
     pub critic: ResNet,
     critic_opt: Optimizer,
-    /// `[N_E, T, d]`.
+    /// `[N_E, T, d]`, normalised when `normalize_obs`.
     expert: Tensor,
+    /// The expert's statistics, when `normalize_obs`: the reward and the critic
+    /// see normalised states only.
+    norm: Option<ObsNorm>,
     device: Device,
 }
 
@@ -69,14 +74,23 @@ impl IrlTrainer {
         let clamp = (settings.algorithm != Algorithm::StIrl).then_some(OUTPUT_CLAMP);
         let critic = ResNet::new(&critic_vs.root(), obs_dim, settings.critic.hidden as i64, settings.critic.blocks as usize, clamp);
         let critic_opt = Optimizer::new(&critic_vs, critic_optimizer(&settings));
-        Self { reward_vs, reward, reward_opt, critic_vs, critic, critic_opt, expert: expert.to_device(device), settings, device }
+        let expert = expert.to_kind(Kind::Float).to_device(device);
+        let norm = settings.normalize_obs.then(|| ObsNorm::from_expert(&expert.flatten(0, 1)));
+        let expert = maybe_apply(norm.as_ref(), &expert);
+        Self { reward_vs, reward, reward_opt, critic_vs, critic, critic_opt, expert, norm, settings, device }
+    }
+
+    /// The expert statistics the reward was learned with, for its manifest.
+    pub fn obs_norm(&self) -> Option<ObsNormStats> {
+        self.norm.as_ref().map(ObsNorm::stats)
     }
 
     /// The reward SAC trains on, for the states the actions were taken in.
     pub fn relabel(&self, obs: &Tensor) -> Tensor {
+        let obs = maybe_apply(self.norm.as_ref(), obs);
         tch::no_grad(|| match self.settings.reward_source {
-            RewardSource::Reward => self.reward.forward(obs),
-            RewardSource::Critic => self.critic.forward(obs),
+            RewardSource::Reward => self.reward.forward(&obs),
+            RewardSource::Critic => self.critic.forward(&obs),
         })
     }
 
@@ -86,7 +100,7 @@ impl IrlTrainer {
 
     /// One IRL iteration on this iteration's agent states `[N, T, d]`.
     pub fn iterate(&mut self, agent: &Tensor, rng: &mut impl Rng) -> (IrlLosses, IrlTimes) {
-        let agent = agent.to_device(self.device);
+        let agent = maybe_apply(self.norm.as_ref(), &agent.to_device(self.device));
         let mut losses = IrlLosses::default();
         let ((), critic_s) = timed(|| {
             if self.settings.algorithm != Algorithm::MaxEntIrl {
@@ -199,5 +213,43 @@ impl IrlTrainer {
         let mut v: Vec<_> = self.reward_vs.variables().into_iter().collect();
         v.sort_by(|a, b| a.0.cmp(&b.0));
         v
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::jobs::spec::{parse_toml, resolve};
+    use rand::SeedableRng;
+
+    fn settings(extra: &str) -> IrlSettings {
+        let text = format!("kind = \"irl\"\nenv = \"stirl/PointMaze-v0\"\ndataset = \"d\"\nhorizon = 3\n[irl]\ndisc_iters = 2\ndisc_batch = 4\n{extra}");
+        resolve(&parse_toml(&text).unwrap(), None).unwrap().irl.unwrap()
+    }
+
+    /// With `normalize_obs`, the reward SAC sees and the manifest's statistics are
+    /// those of the expert states, and an iteration trains on normalised states.
+    #[test]
+    fn normalize_obs_feeds_the_reward_expert_normalised_states() {
+        tch::manual_seed(0);
+        // Two 3-step expert trajectories of 2-d states; coordinate 0 is 1..6 (mean 3.5),
+        // coordinate 1 is constant 2 (std floored).
+        let expert = Tensor::from_slice(&[1.0f32, 2.0, 2.0, 2.0, 3.0, 2.0, 4.0, 2.0, 5.0, 2.0, 6.0, 2.0]).view([2, 3, 2]);
+        let plain = IrlTrainer::new(settings(""), expert.shallow_clone(), Device::Cpu);
+        assert!(plain.obs_norm().is_none());
+        let trainer = IrlTrainer::new(settings("normalize_obs = true"), expert, Device::Cpu);
+        let stats = trainer.obs_norm().unwrap();
+        assert_eq!(stats.mean, vec![3.5, 2.0]);
+        assert!((stats.std[0] - (17.5f32 / 6.0).sqrt()).abs() < 1e-6 && stats.std[1] <= 1e-6, "{stats:?}");
+
+        let obs = Tensor::from_slice(&[3.5f32, 2.0, 6.0, 2.0]).view([2, 2]);
+        let by_hand = Tensor::from_slice(&[0.0f32, 0.0, 2.5 / stats.std[0], 0.0]).view([2, 2]);
+        let want = tch::no_grad(|| trainer.reward.forward(&by_hand));
+        assert!(trainer.relabel(&obs).allclose(&want, 1e-5, 1e-5, false));
+
+        let mut trainer = trainer;
+        let agent = Tensor::from_slice(&[0.0f32; 12]).view([2, 3, 2]);
+        let (losses, _) = trainer.iterate(&agent, &mut rand::rngs::StdRng::seed_from_u64(0));
+        assert!(losses.wasserstein.is_some_and(f64::is_finite) && losses.reward.is_finite(), "{losses:?}");
     }
 }

@@ -94,6 +94,8 @@ pub struct IrlSettings {
     pub reward_hidden: u32,
     /// f-max-rkl and gail only.
     pub reward_scale: f64,
+    /// Feed the reward and the critic or discriminator `(s - mean) / std` with the
+    /// expert's statistics.
     pub normalize_obs: bool,
 }
 
@@ -369,9 +371,8 @@ fn resolve_irl(spec: &JobSpec, datasets: Option<DatasetLookup>) -> Result<IrlDra
         if let Some((key, _)) = loop_keys.iter().find(|(_, set)| *set) {
             return Err(bad(key, format!("does not apply to {} (replay-based: set total_env_steps and eval.every_steps)", spec.algorithm.as_deref().unwrap_or_default())));
         }
-    } else if i.reward_scale.is_some() || i.normalize_obs.is_some() {
-        let key = if i.reward_scale.is_some() { "irl.reward_scale" } else { "irl.normalize_obs" };
-        return Err(bad(key, "only applies to algorithm = \"f-max-rkl\" or \"gail\""));
+    } else if i.reward_scale.is_some() {
+        return Err(bad("irl.reward_scale", "only applies to algorithm = \"f-max-rkl\" or \"gail\""));
     }
     let half_cheetah = spec.env.starts_with("HalfCheetah");
     let optimizer = c.optimizer.clone().unwrap_or_else(|| opt.to_string());
@@ -409,7 +410,9 @@ fn resolve_irl(spec: &JobSpec, datasets: Option<DatasetLookup>) -> Result<IrlDra
         critic,
         reward_hidden: positive("reward.hidden", spec.reward.as_ref().and_then(|r| r.hidden).unwrap_or(64) as u64)? as u32,
         reward_scale: positive_real("irl.reward_scale", i.reward_scale.unwrap_or(if half_cheetah { 2.0 } else { 0.2 }))?,
-        normalize_obs: i.normalize_obs.unwrap_or(!half_cheetah),
+        // §5 normalises the replay-based baselines' inputs (not HalfCheetah's); the
+        // f-IRL loop (§4) does not, unless the spec asks.
+        normalize_obs: i.normalize_obs.unwrap_or(adversarial && !half_cheetah),
     };
     Ok(IrlDraft { settings, horizon_from_dataset, sac_steps_set: i.sac_steps_per_iter.is_some() })
 }
@@ -568,7 +571,7 @@ impl From<&ResolvedSpec> for JobSpec {
                     divergence: i.divergence.map(|d| serde_json::to_value(d).ok().and_then(|v| v.as_str().map(str::to_string)).unwrap_or_default()),
                     reward_source: Some(match i.reward_source { RewardSource::Reward => "reward", RewardSource::Critic => "critic" }.into()),
                     reward_scale: (!looped).then_some(i.reward_scale),
-                    normalize_obs: (!looped).then_some(i.normalize_obs),
+                    normalize_obs: Some(i.normalize_obs),
                 }
             }),
             critic: irl.map(|i| CriticSpec {
@@ -712,6 +715,15 @@ mod tests {
         assert_eq!(looped.unwrap_err().to_string(), "irl.iterations: does not apply to gail (replay-based: set total_env_steps and eval.every_steps)");
         let scale = resolve_offline(&spec("kind = \"irl\"\nenv = \"Hopper-v5\"\ndataset = \"d\"\nhorizon = 1000\n[irl]\nreward_scale = 1.0"));
         assert!(scale.unwrap_err().to_string().starts_with("irl.reward_scale: only applies"));
+    }
+
+    #[test]
+    fn the_irl_loop_normalises_observations_only_when_asked() {
+        let base = "kind = \"irl\"\nenv = \"Hopper-v5\"\ndataset = \"d\"\nhorizon = 1000\n";
+        let plain = resolve_offline(&spec(base)).unwrap();
+        assert!(!plain.irl.unwrap().normalize_obs);
+        let asked = resolve_offline(&spec(&format!("{base}[irl]\nnormalize_obs = true"))).unwrap();
+        assert!(asked.irl.unwrap().normalize_obs);
     }
 
     #[test]

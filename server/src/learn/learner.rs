@@ -609,6 +609,7 @@ impl<'a> Learner<'a> {
                 dataset: s.dataset.clone(),
                 expert_trajs: s.expert_trajs,
                 iteration: irl.iteration,
+                obs_norm: irl.trainer.obs_norm(),
             });
         }
         let folder = checkpoint::folder_name(self.steps);

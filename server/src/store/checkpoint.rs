@@ -36,6 +36,17 @@ pub struct RewardManifest {
     pub dataset: String,
     pub expert_trajs: u32,
     pub iteration: u32,
+    /// Present when the job normalised observations (`irl.normalize_obs`): `r_θ`
+    /// scores `(s - mean) / std`, so every user of the reward must do the same.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub obs_norm: Option<ObsNormStats>,
+}
+
+/// The expert's per-coordinate observation mean and std, `obs_dim` values each.
+#[derive(Debug, Clone, Serialize, serde::Deserialize, PartialEq)]
+pub struct ObsNormStats {
+    pub mean: Vec<f32>,
+    pub std: Vec<f32>,
 }
 
 /// Folder name of the checkpoint at `env_steps`.
