@@ -3,10 +3,13 @@ restarted on the same data folder; the job resumes from its newest checkpoint ea
 time, finishes with every IRL iteration and evaluation logged exactly once, and
 still learns: a normalized score >= 0.8 (ALGORITHMS.md §7; PointMaze returns are
 negative, so this is its "eval ratio", and 0.8 is the bar without kills) at the
-job's final deterministic evaluation. It also prints the best checkpoint's score on fresh seeds
-(tests/point_maze_eval.py). Budget and seeds are the examples': the SAC expert
+job's final deterministic evaluation, and the learned policy (the best checkpoint,
+re-evaluated on 10 fresh seeds by tests/point_maze_eval.py) has a normalized score
+>= 0.8, and a success rate >= 0.8 when its demonstration ends at the goal (a fresh
+SAC expert's rarely does; tests/test_irl_success.py asserts that bar from one that
+does). Budget and seeds are the examples': the SAC expert
 (examples/sac/point_maze_expert.toml, 30 000 steps), 1 collected trajectory, and
-ST-IRL-WC at examples/irl/point_maze_st_irl.toml's 250 iterations, 2 workers.
+ST-IRL-WC at examples/irl/point_maze_st_irl.toml's 350 iterations, 2 workers.
 Also: SIGTERM checkpoints a running SAC job and exits within the deadline, and the
 next start resumes it."""
 
@@ -35,6 +38,7 @@ KILL_AFTER = (ITERATIONS // 4, 3 * ITERATIONS // 5)
 # 16 of them in one stretch at 0.52-0.61 (README, "ST-IRL on PointMaze"). A run
 # that does not learn ends near 0.4, under the wall.
 SCORE_BAR = 0.8
+SUCCESS_BAR = 0.8
 
 
 def rows(server, job_id):
@@ -93,9 +97,18 @@ def test_an_irl_job_survives_two_server_kills_and_still_learns(server, start_wor
     assert len(list((server.data_dir / "runs" / job_id).glob("events.out.tfevents.*"))) == 1
 
     final = final_evaluation(server.data_dir / "runs" / job_id)
+    best = best_on_fresh_seeds(server.data_dir, job_id, dataset)
     print(json.dumps({"expert_eval_return": expert.progress.eval_return, "kills_after_iterations": KILL_AFTER,
-                      "final_eval": final, "best_on_fresh_seeds": best_on_fresh_seeds(server.data_dir, job_id, dataset)}))
+                      "final_eval": final, "best_on_fresh_seeds": best}))
     assert final["eval/normalized_score"] >= SCORE_BAR, final
+    # The learned policy (the job's best checkpoint, which ranks by success rate
+    # first) on 10 episodes it was never evaluated on.
+    assert best["normalized_score"] >= SCORE_BAR, best
+    # Success only where the demonstration shows the stop: a fresh SAC expert rarely
+    # hovers at the goal (tests/test_irl_success.py asserts the bar from one that does).
+    demonstration = server.jobs.GetDataset(jobs_pb2.GetDatasetRequest(id=dataset))
+    if demonstration.success_rate == 1.0:
+        assert best["success_rate"] >= SUCCESS_BAR, best
 
 
 def test_sigterm_checkpoints_and_the_next_start_resumes(server, start_worker, tmp_path):

@@ -3,9 +3,9 @@ a SAC expert, a collect job writing a 1-trajectory dataset, then each IRL algori
 for a smoke budget (2 iterations), which must finish with finite metrics and a
 reward checkpoint; then a transfer job on PointMazeIV with the ST-IRL reward, the
 random-policy reference, and the refusals of rewards that do not fit. Also the IRL
-bad-input cases. Learning quality at a real budget is asserted elsewhere: the
-normalized score in CI by tests/test_crash_recovery.py, issue 3's full bar by the
-slow check tests/test_slow_transfer.py (README, "Status")."""
+bad-input cases. Learning quality at a real budget is asserted elsewhere, in CI:
+the normalized score by tests/test_crash_recovery.py (its expert from
+`expert_dataset` below), the success rate by tests/test_irl_success.py."""
 
 from __future__ import annotations
 
@@ -27,7 +27,7 @@ def smoke_expert(server, tmp_path) -> jobs_pb2.Job:
     """The PointMaze expert example at a smoke budget (3 000 steps), finished."""
     expert_spec = tmp_path / "expert.toml"
     expert_spec.write_text((EXAMPLES / "sac" / "point_maze_expert.toml").read_text()
-                           .replace("total_env_steps = 30000", "total_env_steps = 3000").replace("every_steps = 2500", "every_steps = 1500"))
+                           .replace("total_env_steps = 30000", "total_env_steps = 3000").replace("every_steps = 1000", "every_steps = 1500"))
     expert = wait_final(server, submit(server, expert_spec), 300)
     assert expert.state == jobs_pb2.JOB_STATE_SUCCEEDED, expert.reason
     return expert
@@ -46,16 +46,22 @@ def collect_dataset(server, tmp_path, expert_id: str) -> str:
 
 def expert_dataset(server, tmp_path) -> tuple[jobs_pb2.Job, str]:
     """The PointMaze expert example at its full budget (30 000 steps), finished, and
-    the id of the 1-trajectory dataset the collect example rolls out of it."""
+    the id of the 1-trajectory dataset the collect example rolls out of its best
+    checkpoint. Prints whether that demonstration ends at the goal: SAC on the true
+    reward rarely does (README, "Why PointMaze is hard for SAC")."""
     expert = wait_final(server, submit(server, EXAMPLES / "sac" / "point_maze_expert.toml"), 900)
     assert expert.state == jobs_pb2.JOB_STATE_SUCCEEDED, expert.reason
-    return expert, collect_dataset(server, tmp_path, expert.id)
+    dataset_id = collect_dataset(server, tmp_path, expert.id)
+    dataset = server.jobs.GetDataset(jobs_pb2.GetDatasetRequest(id=dataset_id))
+    print(f"expert: eval return {expert.progress.eval_return:.1f}; demonstration return {dataset.mean_return:.1f}, "
+          f"ends at the goal: {dataset.success_rate == 1.0}")
+    return expert, dataset_id
 
 
 def irl_smoke_spec(dataset_id: str) -> str:
     """The ST-IRL PointMaze example on `dataset_id` at a smoke budget (2 iterations, 20 critic steps)."""
     base = (EXAMPLES / "irl" / "point_maze_st_irl.toml").read_text().replace("DATASET_ID", dataset_id)
-    return base.replace("iterations = 250", "iterations = 2").replace("disc_iters = 200", "disc_iters = 20")
+    return base.replace("iterations = 350", "iterations = 2").replace("disc_iters = 200", "disc_iters = 20")
 
 
 def test_collect_then_every_irl_algorithm_runs(server, start_worker, tmp_path):
@@ -96,6 +102,9 @@ def test_collect_then_every_irl_algorithm_runs(server, start_worker, tmp_path):
         best = (run_dir / "checkpoints" / "best.txt").read_text().strip()
         manifest = json.loads((run_dir / "checkpoints" / best / "manifest.json").read_text())
         assert manifest["reward"]["dataset"] == dataset_id and manifest["obs_dim"] == 4
+        # The example normalises observations: the statistics are the expert trajectory's.
+        norm = manifest["reward"]["obs_norm"]
+        assert np.allclose(norm["mean"], data["obs"][0, 1:].mean(0), atol=1e-5) and np.allclose(norm["std"], data["obs"][0, 1:].std(0), atol=1e-5), norm
         from safetensors.numpy import load_file
 
         reward = load_file(str(run_dir / "checkpoints" / best / "reward.safetensors"))
