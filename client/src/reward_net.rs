@@ -62,7 +62,7 @@ pub async fn fetch(client: &mut Client, job_id: &str, checkpoint: &str) -> anyho
     let reward = manifest.reward.clone().with_context(|| format!("checkpoint {checkpoint} has no reward section in its manifest"))?;
     let bytes = download_artifact(client, job_id, &format!("checkpoints/{checkpoint}/reward.safetensors")).await?;
     let (vs, net) = load_reward(&bytes, manifest.obs_dim as i64, reward.hidden as i64)?;
-    let norm = reward.obs_norm.as_ref().map(|s| ObsNorm::from_stats(s, manifest.obs_dim, Device::Cpu)).transpose().map_err(|e| anyhow::anyhow!("checkpoint {checkpoint}: {e}"))?;
+    let norm = ObsNorm::for_reward(&reward, manifest.obs_dim, Device::Cpu).map_err(|e| anyhow::anyhow!("checkpoint {checkpoint}: {e}"))?;
     Ok(LearnedReward { manifest, reward, vs, net, norm })
 }
 

@@ -76,7 +76,7 @@ pub struct FrozenReward {
 impl FrozenReward {
     pub fn load(ckpt: &RewardCheckpoint, device: Device) -> Result<Self, String> {
         let obs_dim = ckpt.manifest.obs_dim;
-        let norm = ckpt.reward.obs_norm.as_ref().map(|s| ObsNorm::from_stats(s, obs_dim, device)).transpose().map_err(|e| format!("{}: {e}", ckpt.dir.join("manifest.json").display()))?;
+        let norm = ObsNorm::for_reward(&ckpt.reward, obs_dim, device).map_err(|e| format!("{}: {e}", ckpt.dir.join("manifest.json").display()))?;
         Ok(Self { norm, ..Self::from_file(&ckpt.dir.join(REWARD_FILE), obs_dim as i64, ckpt.reward.hidden as i64, device)? })
     }
 

@@ -4,7 +4,7 @@
 //! learned reward stores its statistics in the checkpoint manifest (§6), so a
 //! transfer job or a PyTorch user scores `r_θ((s - mean) / std)` as it was learned.
 
-use crate::store::checkpoint::ObsNormStats;
+use crate::store::checkpoint::{ObsNormStats, RewardManifest};
 use tch::{Device, Kind, Tensor};
 
 /// Floor on a coordinate's std: a coordinate the expert never moves would divide by zero.
@@ -29,6 +29,11 @@ impl ObsNorm {
         }
         let tensor = |v: &[f32]| Tensor::from_slice(v).to_device(device);
         Ok(Self { mean: tensor(&stats.mean), std: tensor(&stats.std).clamp_min(MIN_STD) })
+    }
+
+    /// The normalisation a learned reward's manifest asks for, if any.
+    pub fn for_reward(reward: &RewardManifest, obs_dim: u32, device: Device) -> Result<Option<Self>, String> {
+        reward.obs_norm.as_ref().map(|s| Self::from_stats(s, obs_dim, device)).transpose()
     }
 
     pub fn stats(&self) -> ObsNormStats {
