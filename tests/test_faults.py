@@ -55,6 +55,7 @@ hidden = [32, 32]
 batch_size = 64
 learning_starts = {LEARNING_STARTS}
 update_to_data = {UTD}
+noise_correlation = 0.5
 
 [eval]
 every_steps = {every}
@@ -441,6 +442,12 @@ def refused_in_order(server: Server, session: RawSession, assign, first) -> tupl
     one = session.expect("rejected", 30).reason
     assert one != "batch has no transitions", "the first batch was accepted and counted"
     return one, session.expect("rejected", 30).reason
+
+
+def test_the_collect_task_carries_the_jobs_exploration_noise(rogue):
+    """The spec's sac.noise_correlation reaches the worker with its COLLECT task."""
+    _, _, assign, _ = rogue
+    assert assign.noise_correlation == 0.5
 
 
 def test_a_batch_over_the_4_mib_batch_limit_is_refused(rogue):

@@ -98,6 +98,7 @@ mod spec_fuzz {
         ("sac", "tau", Ty::F64),
         ("sac", "alpha", Ty::F64),
         ("sac", "auto_alpha", Ty::Bool),
+        ("sac", "noise_correlation", Ty::F64),
         ("sac", "initial_alpha", Ty::F64),
         ("sac", "target_entropy", Ty::F64),
         ("sac", "learning_starts", Ty::U64),

@@ -143,6 +143,7 @@ fn start_collect(w: &mut Worker, job: &JobRuntime, task_id: u64) {
         num_envs: job.spec.rollout.envs_per_worker.min(w.max_envs.max(1)),
         batch_steps: job.spec.rollout.batch_steps,
         horizon: job.spec.horizon,
+        noise_correlation: job.spec.sac.noise_correlation,
         ..Default::default()
     };
     if w.send(Msg::Assign(assign)) {

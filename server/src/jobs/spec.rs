@@ -139,6 +139,8 @@ pub struct SacSettings {
     pub update_to_data: f64,
     pub rate_tolerance: u64,
     pub push_every: u32,
+    /// Workers' exploration noise: `ε_t = ρ ε_{t-1} + √(1-ρ²) ξ_t` within an episode.
+    pub noise_correlation: f64,
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize)]
@@ -467,6 +469,7 @@ fn resolve_sac(s: &SacSpec, for_irl: bool, adversarial: bool) -> Result<SacSetti
         update_to_data: positive_real("sac.update_to_data", s.update_to_data.unwrap_or(if adversarial { 0.1 } else { 1.0 }))?,
         rate_tolerance: s.rate_tolerance.unwrap_or(1_000),
         push_every: positive("sac.push_every", s.push_every.unwrap_or(100) as u64)? as u32,
+        noise_correlation: in_range("sac.noise_correlation", s.noise_correlation.unwrap_or(0.0), "[0, 1)", |v| (0.0..1.0).contains(&v))?,
     })
 }
 
@@ -610,6 +613,7 @@ impl From<&ResolvedSpec> for JobSpec {
                 rate_tolerance: Some(s.sac.rate_tolerance),
                 push_every: Some(s.sac.push_every),
                 auto_alpha: Some(s.sac.alpha.is_none()),
+                noise_correlation: Some(s.sac.noise_correlation),
             }),
             rollout: Some(RolloutSpec {
                 envs_per_worker: Some(s.rollout.envs_per_worker),
@@ -730,6 +734,17 @@ mod tests {
     fn a_negative_learning_rate_names_the_field() {
         let err = resolve_offline(&spec("kind = \"rl\"\nenv = \"Hopper-v5\"\n[sac]\nlr = -0.001")).unwrap_err();
         assert_eq!(err.to_string(), "sac.lr: must be a positive number, got -0.001");
+    }
+
+    #[test]
+    fn noise_correlation_defaults_to_independent_noise_and_must_stay_below_one() {
+        let base = "kind = \"rl\"\nenv = \"Hopper-v5\"\n";
+        assert_eq!(resolve_offline(&spec(base)).unwrap().sac.noise_correlation, 0.0);
+        assert_eq!(resolve_offline(&spec(&format!("{base}[sac]\nnoise_correlation = 0.9"))).unwrap().sac.noise_correlation, 0.9);
+        for bad in ["1.0", "-0.1", "nan"] {
+            let err = resolve_offline(&spec(&format!("{base}[sac]\nnoise_correlation = {bad}"))).unwrap_err();
+            assert!(err.to_string().starts_with("sac.noise_correlation: must be in [0, 1), got"), "{err}");
+        }
     }
 
     #[test]

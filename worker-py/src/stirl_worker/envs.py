@@ -87,6 +87,8 @@ class EnvSlot:
     # ones included, and whether the env has terminated (the episode is absorbing).
     horizon_steps: int = 0
     absorbing: bool = False
+    # The running episode's last exploration noise (stirl_worker.noise); None at its start.
+    noise: np.ndarray | None = None
 
     def ensure_reset(self) -> np.ndarray:
         if self.obs is None:
@@ -101,6 +103,7 @@ class EnvSlot:
         self.episode_length = 0
         self.horizon_steps = 0
         self.absorbing = False
+        self.noise = None
 
 
 class EnvPool:

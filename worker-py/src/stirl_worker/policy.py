@@ -63,11 +63,16 @@ class Actor:
         mu, _ = self._heads(obs)
         return np.tanh(mu)
 
-    def sample(self, obs: np.ndarray, rng: np.random.Generator) -> np.ndarray:
-        """tanh(mu + exp(clamp(log_std)) * N(0, 1)) for a batch of observations."""
+    def sample(
+        self, obs: np.ndarray, rng: np.random.Generator, noise: np.ndarray | None = None
+    ) -> np.ndarray:
+        """tanh(mu + exp(clamp(log_std)) * noise) for a batch of observations, with
+        `noise` standard normal: drawn here unless the caller gives it (correlated
+        exploration noise, `stirl_worker.noise`)."""
         mu, log_std = self._heads(obs)
-        noise = rng.standard_normal(mu.shape).astype(np.float32)
-        return np.tanh(mu + np.exp(log_std) * noise)
+        if noise is None:
+            noise = rng.standard_normal(mu.shape)
+        return np.tanh(mu + np.exp(log_std) * noise.astype(np.float32))
 
 
 def _tensor(tensors: dict[str, np.ndarray], name: str, ndim: int) -> np.ndarray:

@@ -32,6 +32,7 @@ from stirl_worker.envs import (
     make_env,
     rescale_action,
 )
+from stirl_worker.noise import next_noise
 from stirl_worker.policy import Policy
 from stirl_worker.proto.stirl.v1 import worker_pb2
 
@@ -66,6 +67,23 @@ def choose_actions(
     if deterministic:
         return policy.actor.deterministic(obs)
     return policy.actor.sample(obs, rng)
+
+
+def explore(
+    policy: Policy,
+    slots: list[EnvSlot],
+    obs: np.ndarray,
+    act_dim: int,
+    rng: np.random.Generator,
+    rho: float,
+) -> np.ndarray:
+    """COLLECT's actions: sampled with each env's exploration noise carried on (`rho`)."""
+    if policy.actor is None:
+        return choose_actions(policy, obs, act_dim, rng, deterministic=False)
+    noise = next_noise([slot.noise for slot in slots], rho, act_dim, rng)
+    for slot, eps in zip(slots, noise, strict=True):
+        slot.noise = eps
+    return policy.actor.sample(obs, rng, noise)
 
 
 def _env_action(env, info: EnvInfo, action: np.ndarray) -> np.ndarray:
@@ -114,7 +132,7 @@ class CollectTask:
                 raise Cancelled()
             active = self.slots[: min(self.num_envs, total - row)]
             current = np.stack([slot.ensure_reset() for slot in active])
-            chosen = choose_actions(policy, current, ad, self.rng, deterministic=False)
+            chosen = explore(policy, active, current, ad, self.rng, self.assign.noise_correlation)
             for slot, a in zip(active, chosen, strict=True):
                 obs[row] = slot.obs
                 actions[row] = a

@@ -136,7 +136,7 @@ class CollectSpec(_message.Message):
     def __init__(self, job: _Optional[str] = ..., checkpoint: _Optional[str] = ..., episodes: _Optional[int] = ..., deterministic: _Optional[bool] = ..., random: _Optional[bool] = ...) -> None: ...
 
 class SacSpec(_message.Message):
-    __slots__ = ("hidden", "lr", "batch_size", "buffer_size", "gamma", "tau", "alpha", "initial_alpha", "target_entropy", "learning_starts", "update_to_data", "rate_tolerance", "push_every", "auto_alpha")
+    __slots__ = ("hidden", "lr", "batch_size", "buffer_size", "gamma", "tau", "alpha", "initial_alpha", "target_entropy", "learning_starts", "update_to_data", "rate_tolerance", "push_every", "auto_alpha", "noise_correlation")
     HIDDEN_FIELD_NUMBER: _ClassVar[int]
     LR_FIELD_NUMBER: _ClassVar[int]
     BATCH_SIZE_FIELD_NUMBER: _ClassVar[int]
@@ -151,6 +151,7 @@ class SacSpec(_message.Message):
     RATE_TOLERANCE_FIELD_NUMBER: _ClassVar[int]
     PUSH_EVERY_FIELD_NUMBER: _ClassVar[int]
     AUTO_ALPHA_FIELD_NUMBER: _ClassVar[int]
+    NOISE_CORRELATION_FIELD_NUMBER: _ClassVar[int]
     hidden: _containers.RepeatedScalarFieldContainer[int]
     lr: float
     batch_size: int
@@ -165,7 +166,8 @@ class SacSpec(_message.Message):
     rate_tolerance: int
     push_every: int
     auto_alpha: bool
-    def __init__(self, hidden: _Optional[_Iterable[int]] = ..., lr: _Optional[float] = ..., batch_size: _Optional[int] = ..., buffer_size: _Optional[int] = ..., gamma: _Optional[float] = ..., tau: _Optional[float] = ..., alpha: _Optional[float] = ..., initial_alpha: _Optional[float] = ..., target_entropy: _Optional[float] = ..., learning_starts: _Optional[int] = ..., update_to_data: _Optional[float] = ..., rate_tolerance: _Optional[int] = ..., push_every: _Optional[int] = ..., auto_alpha: _Optional[bool] = ...) -> None: ...
+    noise_correlation: float
+    def __init__(self, hidden: _Optional[_Iterable[int]] = ..., lr: _Optional[float] = ..., batch_size: _Optional[int] = ..., buffer_size: _Optional[int] = ..., gamma: _Optional[float] = ..., tau: _Optional[float] = ..., alpha: _Optional[float] = ..., initial_alpha: _Optional[float] = ..., target_entropy: _Optional[float] = ..., learning_starts: _Optional[int] = ..., update_to_data: _Optional[float] = ..., rate_tolerance: _Optional[int] = ..., push_every: _Optional[int] = ..., auto_alpha: _Optional[bool] = ..., noise_correlation: _Optional[float] = ...) -> None: ...
 
 class RolloutSpec(_message.Message):
     __slots__ = ("envs_per_worker", "batch_steps", "max_workers")

@@ -83,7 +83,7 @@ class Heartbeat(_message.Message):
     def __init__(self) -> None: ...
 
 class Assign(_message.Message):
-    __slots__ = ("task_id", "job_id", "kind", "env_id", "seed", "num_envs", "batch_steps", "episodes", "policy_version", "horizon", "deterministic")
+    __slots__ = ("task_id", "job_id", "kind", "env_id", "seed", "num_envs", "batch_steps", "episodes", "policy_version", "horizon", "deterministic", "noise_correlation")
     TASK_ID_FIELD_NUMBER: _ClassVar[int]
     JOB_ID_FIELD_NUMBER: _ClassVar[int]
     KIND_FIELD_NUMBER: _ClassVar[int]
@@ -95,6 +95,7 @@ class Assign(_message.Message):
     POLICY_VERSION_FIELD_NUMBER: _ClassVar[int]
     HORIZON_FIELD_NUMBER: _ClassVar[int]
     DETERMINISTIC_FIELD_NUMBER: _ClassVar[int]
+    NOISE_CORRELATION_FIELD_NUMBER: _ClassVar[int]
     task_id: int
     job_id: str
     kind: TaskKind
@@ -106,7 +107,8 @@ class Assign(_message.Message):
     policy_version: int
     horizon: int
     deterministic: bool
-    def __init__(self, task_id: _Optional[int] = ..., job_id: _Optional[str] = ..., kind: _Optional[_Union[TaskKind, str]] = ..., env_id: _Optional[str] = ..., seed: _Optional[int] = ..., num_envs: _Optional[int] = ..., batch_steps: _Optional[int] = ..., episodes: _Optional[int] = ..., policy_version: _Optional[int] = ..., horizon: _Optional[int] = ..., deterministic: _Optional[bool] = ...) -> None: ...
+    noise_correlation: float
+    def __init__(self, task_id: _Optional[int] = ..., job_id: _Optional[str] = ..., kind: _Optional[_Union[TaskKind, str]] = ..., env_id: _Optional[str] = ..., seed: _Optional[int] = ..., num_envs: _Optional[int] = ..., batch_steps: _Optional[int] = ..., episodes: _Optional[int] = ..., policy_version: _Optional[int] = ..., horizon: _Optional[int] = ..., deterministic: _Optional[bool] = ..., noise_correlation: _Optional[float] = ...) -> None: ...
 
 class Credits(_message.Message):
     __slots__ = ("task_id", "batches")
