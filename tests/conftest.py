@@ -199,6 +199,13 @@ def metric_value(text: str, name: str) -> float | None:
     return None
 
 
+def read_jsonl(path: Path) -> list[dict]:
+    """The complete lines of a JSON-lines file that the server may be appending to: a
+    line still being written (no newline yet) is left for the next read."""
+    text = path.read_text() if path.exists() else ""
+    return [json.loads(line) for line in text.split("\n")[:-1] if line]
+
+
 def wait_for(predicate, timeout: float, what: str, interval: float = 0.2):
     deadline = time.time() + timeout
     while time.time() < deadline:

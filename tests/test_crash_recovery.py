@@ -5,10 +5,9 @@ still learns: a normalized score >= 0.8 (ALGORITHMS.md §7; PointMaze returns ar
 negative, so this is its "eval ratio", and 0.8 is the bar without kills) at the
 job's final deterministic evaluation, and the learned policy (the best checkpoint,
 re-evaluated on 10 fresh seeds by tests/point_maze_eval.py) has a normalized score
->= 0.8, and a success rate >= 0.8 when its demonstration ends at the goal (a fresh
-SAC expert's rarely does; tests/test_irl_success.py asserts that bar from one that
-does). Budget and seeds are the examples': the SAC expert
-(examples/sac/point_maze_expert.toml, 30 000 steps), 1 collected trajectory, and
+>= 0.8 and a success rate >= 0.8: issue 3's bars, from an expert this test trains.
+Budget and seeds are the examples': the SAC expert
+(examples/sac/point_maze_expert.toml, 40 000 steps), 1 collected trajectory, and
 ST-IRL-WC at examples/irl/point_maze_st_irl.toml's 350 iterations, 2 workers.
 Also: SIGTERM checkpoints a running SAC job and exits within the deadline, and the
 next start resumes it."""
@@ -22,7 +21,7 @@ import time
 import tomllib
 from collections import Counter
 
-from conftest import EXAMPLES, connected_workers, get_job, wait_final, wait_for
+from conftest import EXAMPLES, connected_workers, get_job, read_jsonl, wait_final, wait_for
 from point_maze_eval import best_on_fresh_seeds, final_evaluation
 from test_irl_pipeline import expert_dataset, submit
 
@@ -42,8 +41,7 @@ SUCCESS_BAR = 0.8
 
 
 def rows(server, job_id):
-    path = server.data_dir / "runs" / job_id / "metrics.jsonl"
-    return [json.loads(line) for line in path.read_text().splitlines()] if path.exists() else []
+    return read_jsonl(server.data_dir / "runs" / job_id / "metrics.jsonl")
 
 
 def iterations_logged(server, job_id) -> int:
@@ -104,11 +102,12 @@ def test_an_irl_job_survives_two_server_kills_and_still_learns(server, start_wor
     # The learned policy (the job's best checkpoint, which ranks by success rate
     # first) on 10 episodes it was never evaluated on.
     assert best["normalized_score"] >= SCORE_BAR, best
-    # Success only where the demonstration shows the stop: a fresh SAC expert rarely
-    # hovers at the goal (tests/test_irl_success.py asserts the bar from one that does).
+    # An imitation learner can stop at the goal only where its demonstration does:
+    # the expert's correlated exploration noise (sac.noise_correlation) is what makes
+    # it hover (README, "Why PointMaze is hard for SAC").
     demonstration = server.jobs.GetDataset(jobs_pb2.GetDatasetRequest(id=dataset))
-    if demonstration.success_rate == 1.0:
-        assert best["success_rate"] >= SUCCESS_BAR, best
+    assert demonstration.success_rate == 1.0, f"the expert's demonstration (return {demonstration.mean_return:.1f}) does not end at the goal"
+    assert best["success_rate"] >= SUCCESS_BAR, best
 
 
 def test_sigterm_checkpoints_and_the_next_start_resumes(server, start_worker, tmp_path):

@@ -12,7 +12,6 @@ streams unread through a job that publishes ~800 events:
 
 from __future__ import annotations
 
-import json
 import os
 import random
 import re
@@ -24,7 +23,7 @@ from pathlib import Path
 import grpc
 import numpy as np
 import pytest
-from conftest import FINAL, Server, Worker, cli, connected_workers, get_job, metric_value, wait_final, wait_for
+from conftest import FINAL, Server, Worker, cli, connected_workers, get_job, metric_value, read_jsonl, wait_final, wait_for
 from raw_session import POINT_MAZE, MiB, RawSession
 
 from stirl_worker.proto.stirl.v1 import jobs_pb2, worker_pb2
@@ -68,10 +67,6 @@ def submit(server: Server, spec: Path) -> str:
     done = cli(server, "submit", str(spec))
     assert done.returncode == 0, done.stderr
     return done.stdout.strip()
-
-
-def read_jsonl(path: Path) -> list[dict]:
-    return [json.loads(line) for line in path.read_text().splitlines()]
 
 
 def metric_sum(text: str, name: str) -> float:

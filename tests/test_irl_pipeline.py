@@ -27,7 +27,7 @@ def smoke_expert(server, tmp_path) -> jobs_pb2.Job:
     """The PointMaze expert example at a smoke budget (3 000 steps), finished."""
     expert_spec = tmp_path / "expert.toml"
     expert_spec.write_text((EXAMPLES / "sac" / "point_maze_expert.toml").read_text()
-                           .replace("total_env_steps = 30000", "total_env_steps = 3000").replace("every_steps = 1000", "every_steps = 1500"))
+                           .replace("total_env_steps = 40000", "total_env_steps = 3000").replace("every_steps = 1000", "every_steps = 1500"))
     expert = wait_final(server, submit(server, expert_spec), 300)
     assert expert.state == jobs_pb2.JOB_STATE_SUCCEEDED, expert.reason
     return expert
@@ -45,7 +45,7 @@ def collect_dataset(server, tmp_path, expert_id: str) -> str:
 
 
 def expert_dataset(server, tmp_path) -> tuple[jobs_pb2.Job, str]:
-    """The PointMaze expert example at its full budget (30 000 steps), finished, and
+    """The PointMaze expert example at its full budget (40 000 steps), finished, and
     the id of the 1-trajectory dataset the collect example rolls out of its best
     checkpoint. Prints whether that demonstration ends at the goal: SAC on the true
     reward rarely does (README, "Why PointMaze is hard for SAC")."""

@@ -4,14 +4,13 @@ reaches the goal itself. The job is examples/irl/point_maze_st_irl.toml as it is
 job's best checkpoint (which ranks by success rate first) on 10 seeds it was never
 evaluated on (tests/point_maze_eval.py).
 
-The demonstration is the shipped one, examples/demo/point_maze_expert.npz: a
-trajectory of this project's PointMaze SAC expert (examples/sac/point_maze_expert.toml,
-written by scripts/make_demo_dataset.sh) from a run that hovers at the goal. A fresh
-expert run rarely does (0 of 8 seeds in one CI run, README "Why PointMaze is hard for
-SAC"), and an imitation learner cannot learn to stop where its demonstration does not;
-tests/test_crash_recovery.py runs the whole pipeline from a fresh expert. The file holds
-states only, as f-IRL's expert data does, so the dataset has no return and the job logs
-no normalized score; the crash recovery test asserts that one."""
+The demonstration is the shipped one, examples/demo/point_maze_expert.npz, imported
+as a user would import their own: a trajectory of this project's PointMaze SAC expert
+(written by scripts/make_demo_dataset.sh, from a run before the example set
+sac.noise_correlation, one of the few that hovered at the goal then). The file holds
+states only, as f-IRL's expert data does, so the dataset has no return and the job
+logs no normalized score. tests/test_crash_recovery.py asserts both bars on the whole
+pipeline, from an expert it trains."""
 
 from __future__ import annotations
 

@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import json
 
-from conftest import EXAMPLES, cli, connected_workers, get_job, metric_value, wait_final, wait_for
+from conftest import EXAMPLES, cli, connected_workers, get_job, metric_value, read_jsonl, wait_final, wait_for
 
 from stirl_worker.proto.stirl.v1 import jobs_pb2
 
@@ -14,10 +14,6 @@ SPEC = EXAMPLES / "sac" / "inverted_pendulum.toml"
 # The example's budget; the acceptance bar is a deterministic eval return >= 900 (max 1000).
 BUDGET_STEPS = 30_000
 THRESHOLD = 900.0
-
-
-def read_jsonl(path):
-    return [json.loads(line) for line in path.read_text().splitlines()]
 
 
 def test_sac_learns_inverted_pendulum_with_two_workers(server, start_worker):
