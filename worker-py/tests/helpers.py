@@ -1,4 +1,4 @@
-"""Shared test helpers: safetensors actor weights."""
+"""Shared test helpers: safetensors actor weights, COLLECT assignments."""
 
 from __future__ import annotations
 
@@ -6,6 +6,8 @@ import threading
 
 import numpy as np
 from safetensors.numpy import save
+
+from stirl_worker.proto.stirl.v1 import worker_pb2
 
 
 def actor_tensors(
@@ -46,3 +48,18 @@ def start_worker(address: str, worker_id: str = "test-worker", max_envs: int = 2
     thread = threading.Thread(target=lambda: result.append(worker.run()), daemon=True)
     thread.start()
     return worker, thread, result
+
+
+def collect_assign(**kw) -> worker_pb2.Assign:
+    """A COLLECT assignment on InvertedPendulum-v5; keywords override its fields."""
+    base = dict(
+        task_id=1,
+        job_id="job",
+        kind=worker_pb2.TASK_KIND_COLLECT,
+        env_id="InvertedPendulum-v5",
+        seed=11,
+        num_envs=2,
+        batch_steps=23,
+    )
+    base.update(kw)
+    return worker_pb2.Assign(**base)

@@ -6,11 +6,10 @@ import pytest
 from safetensors.numpy import save
 
 import stirl_worker  # noqa: F401  (registers stirl/PointMaze-v0)
-from helpers import actor_tensors
+from helpers import actor_tensors, collect_assign
 from stirl_worker.envs import EnvPool
 from stirl_worker.noise import next_noise
 from stirl_worker.policy import Policy, load_actor
-from stirl_worker.proto.stirl.v1 import worker_pb2
 from stirl_worker.tasks import CollectTask
 
 
@@ -45,15 +44,8 @@ def wide_policy() -> Policy:
 
 
 def collected_noise(rho: float, steps: int) -> np.ndarray:
-    assign = worker_pb2.Assign(
-        task_id=1,
-        job_id="job",
-        kind=worker_pb2.TASK_KIND_COLLECT,
-        env_id="stirl/PointMaze-v0",
-        seed=3,
-        num_envs=1,
-        batch_steps=steps,
-        noise_correlation=rho,
+    assign = collect_assign(
+        env_id="stirl/PointMaze-v0", seed=3, num_envs=1, batch_steps=steps, noise_correlation=rho
     )
     batch = CollectTask(assign, EnvPool(), 1).collect(wide_policy(), lambda: False)
     return np.arctanh(np.clip(batch.actions.astype(np.float64), -0.999999, 0.999999))

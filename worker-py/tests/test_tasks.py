@@ -3,7 +3,7 @@ import numpy as np
 import pytest
 from safetensors.numpy import save
 
-from helpers import actor_tensors
+from helpers import actor_tensors, collect_assign
 from stirl_worker.envs import EnvPool, make_env
 from stirl_worker.policy import Policy, PolicyError, load_actor
 from stirl_worker.proto.stirl.v1 import worker_pb2
@@ -14,20 +14,6 @@ RANDOM = Policy("job", 0, None)
 
 def never() -> bool:
     return False
-
-
-def collect_assign(**kw) -> worker_pb2.Assign:
-    base = dict(
-        task_id=1,
-        job_id="job",
-        kind=worker_pb2.TASK_KIND_COLLECT,
-        env_id="InvertedPendulum-v5",
-        seed=11,
-        num_envs=2,
-        batch_steps=23,
-    )
-    base.update(kw)
-    return worker_pb2.Assign(**base)
 
 
 def constant_policy(mu: float) -> Policy:
