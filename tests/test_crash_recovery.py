@@ -7,8 +7,9 @@ job's final deterministic evaluation, and the learned policy (the best checkpoin
 re-evaluated on 10 fresh seeds by tests/point_maze_eval.py) has a normalized score
 >= 0.8. It prints whether the expert's demonstration and the learned policy end at the
 goal, without asserting it: the expert now does in every run measured, but in a CI run
-the ST-IRL policy from such a demonstration still rode the top wall (issue 3's success
-bar is asserted from the shipped demonstration by tests/test_irl_success.py). Budget and seeds are the examples': the SAC expert
+the ST-IRL policy from such a demonstration still rode the top wall (the slow check
+tests/test_irl_success.py asserts issue 3's success bar from the shipped
+demonstration). Budget and seeds are the examples': the SAC expert
 (examples/sac/point_maze_expert.toml, 40 000 steps), 1 collected trajectory, and
 ST-IRL-WC at examples/irl/point_maze_st_irl.toml's 350 iterations, 2 workers.
 Also: SIGTERM checkpoints a running SAC job and exits within the deadline, and the
