@@ -5,11 +5,9 @@ still learns: a normalized score >= 0.8 (ALGORITHMS.md §7; PointMaze returns ar
 negative, so this is its "eval ratio", and 0.8 is the bar without kills) at the
 job's final deterministic evaluation, and the learned policy (the best checkpoint,
 re-evaluated on 10 fresh seeds by tests/point_maze_eval.py) has a normalized score
->= 0.8. It prints whether the expert's demonstration and the learned policy end at the
-goal, without asserting it: the expert now does in every run measured, but in a CI run
-the ST-IRL policy from such a demonstration still rode the top wall (the slow check
-tests/test_irl_success.py asserts issue 3's success bar from the shipped
-demonstration). Budget and seeds are the examples': the SAC expert
+>= 0.8 and a success rate >= 0.8 (issue 3's bars, on the whole pipeline from an
+expert trained here). It also prints whether the expert's demonstration ends at the
+goal. Budget and seeds are the examples': the SAC expert
 (examples/sac/point_maze_expert.toml, 40 000 steps), 1 collected trajectory, and
 ST-IRL-WC at examples/irl/point_maze_st_irl.toml's 350 iterations, 2 workers.
 Also: SIGTERM checkpoints a running SAC job and exits within the deadline, and the
@@ -40,6 +38,7 @@ KILL_AFTER = (ITERATIONS // 4, 3 * ITERATIONS // 5)
 # 16 of them in one stretch at 0.52-0.61 (README, "ST-IRL on PointMaze"). A run
 # that does not learn ends near 0.4, under the wall.
 SCORE_BAR = 0.8
+SUCCESS_BAR = 0.8
 
 
 def rows(server, job_id):
@@ -105,6 +104,7 @@ def test_an_irl_job_survives_two_server_kills_and_still_learns(server, start_wor
     # The learned policy (the job's best checkpoint, which ranks by success rate
     # first) on 10 episodes it was never evaluated on.
     assert best["normalized_score"] >= SCORE_BAR, best
+    assert best["success_rate"] >= SUCCESS_BAR, best
 
 
 def test_sigterm_checkpoints_and_the_next_start_resumes(server, start_worker, tmp_path):

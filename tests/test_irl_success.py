@@ -9,14 +9,14 @@ as a user would import their own: a trajectory of this project's PointMaze SAC e
 (written by scripts/make_demo_dataset.sh, from a run before the example set
 sac.noise_correlation, one of the few that hovered at the goal then). The file holds
 states only, as f-IRL's expert data does, so the dataset has no return and the job
-logs no normalized score. tests/test_crash_recovery.py asserts the normalized-score
-bars on the whole pipeline, from an expert it trains.
+logs no normalized score.
 
-Marked slow (run it with `scripts/test.sh --slow -k irl_success`, about 17 min): the
-bar is not reliable yet. It held in 7 of 7 runs on the development machine and in
-one fresh-clone CI run, but the next fresh-clone CI run (a later commit, same
-settings) had no successful evaluation in 350 iterations (best checkpoint 0 % on
-fresh seeds, return -23.6: the policy rode the top wall), and a test that fails at random would keep everything else from landing."""
+A slow check (`scripts/test.sh --slow -k irl_success`, 12 to 17 min): it isolates the
+IRL step on a fixed demonstration, and tests/test_crash_recovery.py asserts the same
+success bar in CI on the whole pipeline, from an expert it trains. At the example's
+earlier critic.clip = 0.05 this test failed in a fresh-clone CI run (no successful
+evaluation in 350 iterations, the policy rode the top wall); README, "ST-IRL on
+PointMaze", has the runs behind 0.2."""
 
 from __future__ import annotations
 
