@@ -12,8 +12,9 @@ states only, as f-IRL's expert data does, so the dataset has no return and the j
 logs no normalized score.
 
 A slow check (`scripts/test.sh --slow -k irl_success`, 12 to 17 min): it isolates the
-IRL step on a fixed demonstration, and tests/test_crash_recovery.py asserts the same
-success bar in CI on the whole pipeline, from an expert it trains. At the example's
+IRL step on a fixed demonstration; tests/test_crash_recovery.py prints the same success
+rate in CI on the whole pipeline, from an expert it trains (7 of 8 runs at the
+example's clip 0.2 reached the goal, too few for CI to assert it). At the example's
 earlier critic.clip = 0.05 this test failed in a fresh-clone CI run (no successful
 evaluation in 350 iterations, the policy rode the top wall); README, "ST-IRL on
 PointMaze", has the runs behind 0.2."""
