@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from fake_server import FakeServer
-from helpers import actor_weights, start_worker
+from helpers import actor_weights, collect_assign, start_worker
 from stirl_worker.proto.stirl.v1 import worker_pb2 as pb
 
 
@@ -152,17 +152,8 @@ def test_small_server_limit_splits_each_credit(server):
     worker, thread, result = start_worker(server.address)
     server.expect("hello")
     server.send(welcome=pb.Welcome(heartbeat_ms=100, lease_ms=1000, max_message_bytes=2048))
-    server.send(
-        assign=pb.Assign(
-            task_id=3,
-            job_id="j",
-            kind=pb.TASK_KIND_COLLECT,
-            env_id="Hopper-v5",
-            seed=1,
-            num_envs=2,
-            batch_steps=40,
-        )
-    )
+    assign = collect_assign(task_id=3, job_id="j", env_id="Hopper-v5", seed=1, batch_steps=40)
+    server.send(assign=assign)
     server.send(credits=pb.Credits(task_id=3, batches=2))
     batches = []
     while sum(b.n for b in batches) < 80:
