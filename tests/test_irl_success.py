@@ -1,7 +1,7 @@
 """Issue 3's success bar: ST-IRL-WC from one demonstration that ends at the goal
 reaches the goal itself. The job is examples/irl/point_maze_st_irl.toml as it is
 (350 iterations, seed 0) with 2 workers; the bar is a success rate >= 0.8 of the
-job's best checkpoint (which ranks by success rate first) on 10 seeds it was never
+job's best checkpoint (which ranks by success rate first, from 0.5) on 10 seeds it was never
 evaluated on (tests/point_maze_eval.py).
 
 The demonstration is the shipped one, examples/demo/point_maze_expert.npz, imported

@@ -83,9 +83,9 @@ struct Learner<'a> {
     next_eval_at: u64,
     rollouts_requested: u64,
     final_version: Option<u64>,
-    /// The best evaluated checkpoint: ((success rate, return), folder). Goal-reaching
-    /// envs rank by success first, so "best" is the checkpoint that reaches the goal
-    /// most often; other envs have no success rate and rank by return.
+    /// The best evaluated checkpoint: ((success rate, return), folder), ranked by
+    /// `checkpoint::outranks`: on goal-reaching envs by success rate where it is a
+    /// majority, otherwise (and on other envs) by return.
     best_eval: Option<((f64, f64), String)>,
     last_eval: Option<f64>,
     last_success_rate: Option<f64>,
@@ -615,7 +615,7 @@ impl<'a> Learner<'a> {
         let folder = checkpoint::folder_name(self.steps);
         if let Some(r) = eval_return {
             let key = (self.last_success_rate.unwrap_or(0.0), r);
-            if self.best_eval.as_ref().is_none_or(|(best, _)| key > *best) {
+            if self.best_eval.as_ref().is_none_or(|(best, _)| checkpoint::outranks(key, *best)) {
                 self.best_eval = Some((key, folder.clone()));
             }
         }

@@ -7,6 +7,21 @@
 use serde::Serialize;
 use std::path::{Path, PathBuf};
 
+/// The success rate from which an evaluation's success counts when ranking
+/// checkpoints: the goal reached in most episodes. Below it, one success in ten
+/// episodes is luck, and ranking on it made an early, poor checkpoint "best" in a
+/// CI run (normalized 0.59 on fresh seeds, against 0.9 at other evaluations).
+pub const MAJORITY_SUCCESS: f64 = 0.5;
+
+/// Whether an evaluation `(success rate, return)` makes a better checkpoint than
+/// `old`: the higher success rate wins where it reaches the goal in most episodes,
+/// and the higher return decides between equal ones and among all that do not.
+/// Envs without a success rate pass 0, so they rank by return alone.
+pub fn outranks(new: (f64, f64), old: (f64, f64)) -> bool {
+    let key = |(success, ret): (f64, f64)| (if success >= MAJORITY_SUCCESS { success } else { 0.0 }, ret);
+    key(new) > key(old)
+}
+
 /// The JSON manifest next to the tensors.
 #[derive(Debug, Clone, Serialize, serde::Deserialize, PartialEq)]
 pub struct Manifest {
@@ -109,6 +124,21 @@ mod tests {
             reward: None,
             files: vec![("policy.safetensors".into(), "actor".into())],
         }
+    }
+
+    #[test]
+    fn majority_success_ranks_first_and_return_decides_the_rest() {
+        // A lucky 1-in-10 success does not beat a better return.
+        assert!(!outranks((0.1, -60.0), (0.0, -30.0)));
+        assert!(outranks((0.0, -30.0), (0.4, -60.0)));
+        // Reaching the goal in most episodes beats any return below that, and
+        // more often beats less often.
+        assert!(outranks((0.5, -40.0), (0.4, -20.0)));
+        assert!(outranks((1.0, -35.0), (0.8, -30.0)));
+        // Equal success, and envs without one: return decides.
+        assert!(outranks((1.0, -30.0), (1.0, -35.0)));
+        assert!(outranks((0.0, 3100.0), (0.0, 2900.0)));
+        assert!(!outranks((0.0, 2900.0), (0.0, 2900.0)));
     }
 
     #[test]
