@@ -1,17 +1,15 @@
 """Crash recovery: the server is SIGKILLed twice during an IRL job on PointMaze and
 restarted on the same data folder; the job resumes from its newest checkpoint each
 time, finishes with every IRL iteration and evaluation logged exactly once, and
-still learns: a normalized score >= 0.8 (ALGORITHMS.md §7; PointMaze returns are
-negative, so this is its "eval ratio", and 0.8 is the bar without kills) at the
-job's final deterministic evaluation. It prints, without asserting them, whether the
-expert's demonstration ends at the goal and the job's best checkpoint re-evaluated on
-10 fresh seeds (tests/point_maze_eval.py): normalized score and success rate. Issue
-3's success bar held in 7 of 8 runs at the example's settings, and a fresh-clone CI
-run was the miss: no evaluation at the goal, and one with success 0.1 made an early
-checkpoint the best one (it ranks by success first), which scored 0.59 on fresh
-seeds. Budget and seeds are the examples': the SAC expert
+still learns. This is also issue 3's CI pipeline: the SAC expert example
 (examples/sac/point_maze_expert.toml, 40 000 steps), 1 collected trajectory, and
-ST-IRL-WC at examples/irl/point_maze_st_irl.toml's 350 iterations, 2 workers.
+ST-IRL-WC at examples/irl/point_maze_st_irl.toml's 600 iterations, 2 workers, the
+examples' seeds. The bars (ALGORITHMS.md §7: PointMaze returns are negative, so the
+normalized score is its "eval ratio"):
+- the job's final deterministic evaluation: normalized score >= 0.8;
+- the job's best checkpoint re-evaluated deterministically on 10 seeds it never saw
+  (tests/point_maze_eval.py): normalized score >= 0.8 and success rate >= 0.8.
+README, "ST-IRL on PointMaze", has the runs behind the budget.
 Also: SIGTERM checkpoints a running SAC job and exits within the deadline, and the
 next start resumes it."""
 
@@ -33,13 +31,12 @@ from stirl_worker.proto.stirl.v1 import jobs_pb2
 IRL_EXAMPLE = EXAMPLES / "irl" / "point_maze_st_irl.toml"
 ITERATIONS = tomllib.loads(IRL_EXAMPLE.read_text())["irl"]["iterations"]
 KILL_AFTER = (ITERATIONS // 4, 3 * ITERATIONS // 5)
-# The same bar as without kills. With the example's sac.target_entropy = 0 the
-# seven runs of this test (four of them in CI runs) ended at 0.86 to 1.14, but the
-# policy still switches mode late in a run now and then: of the last 50
-# evaluations of the six runs whose curves were kept, 26 in 300 fell below 0.8,
-# 16 of them in one stretch at 0.52-0.61 (README, "ST-IRL on PointMaze"). A run
-# that does not learn ends near 0.4, under the wall.
+# The final policy still switches between hovering at the goal and stopping near it
+# late in a run, so the final evaluation is held to the score alone; the best
+# checkpoint, which is what a user takes away, to both. A run that does not learn
+# ends near 0.4, under the wall.
 SCORE_BAR = 0.8
+SUCCESS_BAR = 0.8
 
 
 def rows(server, job_id):
@@ -101,7 +98,9 @@ def test_an_irl_job_survives_two_server_kills_and_still_learns(server, start_wor
     demonstration = server.jobs.GetDataset(jobs_pb2.GetDatasetRequest(id=dataset))
     print(json.dumps({"expert_eval_return": expert.progress.eval_return, "demonstration_at_goal": demonstration.success_rate == 1.0,
                       "kills_after_iterations": KILL_AFTER, "final_eval": final, "best_on_fresh_seeds": best}))
+    assert demonstration.success_rate == 1.0, "the expert's demonstration does not end at the goal, so no IRL job could learn to"
     assert final["eval/normalized_score"] >= SCORE_BAR, final
+    assert best["normalized_score"] >= SCORE_BAR and best["success_rate"] >= SUCCESS_BAR, best
 
 
 def test_sigterm_checkpoints_and_the_next_start_resumes(server, start_worker, tmp_path):

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import json
 import math
+import re
 
 from conftest import EXAMPLES, cli, connected_workers, wait_final, wait_for
 
@@ -61,7 +62,7 @@ def expert_dataset(server, tmp_path) -> tuple[jobs_pb2.Job, str]:
 def irl_smoke_spec(dataset_id: str) -> str:
     """The ST-IRL PointMaze example on `dataset_id` at a smoke budget (2 iterations, 20 critic steps)."""
     base = (EXAMPLES / "irl" / "point_maze_st_irl.toml").read_text().replace("DATASET_ID", dataset_id)
-    return base.replace("iterations = 350", "iterations = 2").replace("disc_iters = 200", "disc_iters = 20")
+    return re.sub(r"(?m)^iterations = \d+$", "iterations = 2", base).replace("disc_iters = 200", "disc_iters = 20")
 
 
 def test_collect_then_every_irl_algorithm_runs(server, start_worker, tmp_path):

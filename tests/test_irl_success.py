@@ -1,8 +1,8 @@
 """Issue 3's success bar: ST-IRL-WC from one demonstration that ends at the goal
 reaches the goal itself. The job is examples/irl/point_maze_st_irl.toml as it is
-(350 iterations, seed 0) with 2 workers; the bar is a success rate >= 0.8 of the
-job's best checkpoint (which ranks by success rate first, from 0.5) on 10 seeds it was never
-evaluated on (tests/point_maze_eval.py).
+(600 iterations, seed 0) with 2 workers; the bar is a success rate >= 0.8 of the
+job's best checkpoint (which ranks by success rate first, from 0.5) on 10 seeds it
+was never evaluated on (tests/point_maze_eval.py).
 
 The demonstration is the shipped one, examples/demo/point_maze_expert.npz, imported
 as a user would import their own: a trajectory of this project's PointMaze SAC expert
@@ -11,13 +11,12 @@ sac.noise_correlation, one of the few that hovered at the goal then). The file h
 states only, as f-IRL's expert data does, so the dataset has no return and the job
 logs no normalized score.
 
-A slow check (`scripts/test.sh --slow -k irl_success`, 12 to 17 min): it isolates the
-IRL step on a fixed demonstration; tests/test_crash_recovery.py prints the same success
-rate in CI on the whole pipeline, from an expert it trains (7 of 8 runs at the
-example's clip 0.2 reached the goal, too few for CI to assert it). At the example's
-earlier critic.clip = 0.05 this test failed in a fresh-clone CI run (no successful
-evaluation in 350 iterations, the policy rode the top wall); README, "ST-IRL on
-PointMaze", has the runs behind 0.2."""
+A slow check (`scripts/test.sh --slow -k irl_success`): it isolates the IRL step on
+a fixed demonstration; tests/test_crash_recovery.py holds CI to the same bar on the
+whole pipeline, from an expert it trains. At the example's earlier critic.clip =
+0.05 this test failed in a fresh-clone CI run (no successful evaluation in 350
+iterations, the policy rode the top wall); README, "ST-IRL on PointMaze", has the
+runs behind 0.2 and 600 iterations."""
 
 from __future__ import annotations
 

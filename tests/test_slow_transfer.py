@@ -4,7 +4,7 @@ stirl/PointMazeIV-v0, the wall anchored on the other side (ALGORITHMS.md §9.1).
 
 Budget and seeds, all from the examples, 2 workers: the expert 40 000 env steps
 (examples/sac/point_maze_expert.toml), 1 deterministic trajectory
-(examples/collect/point_maze.toml), ST-IRL 350 iterations of 500 SAC steps
+(examples/collect/point_maze.toml), ST-IRL 600 iterations of 500 SAC steps
 (examples/irl/point_maze_st_irl.toml), then SAC for 30 000 env steps on the frozen
 reward (examples/transfer/point_maze_iv.toml). Bars: the ST-IRL job's best
 checkpoint, evaluated again on 10 fresh seeds (tests/point_maze_eval.py), has a
