@@ -100,7 +100,8 @@ def test_an_irl_job_survives_two_server_kills_and_still_learns(server, start_wor
                       "kills_after_iterations": KILL_AFTER, "final_eval": final, "best_on_fresh_seeds": best}))
     assert demonstration.success_rate == 1.0, "the expert's demonstration does not end at the goal, so no IRL job could learn to"
     assert final["eval/normalized_score"] >= SCORE_BAR, final
-    assert best["normalized_score"] >= SCORE_BAR and best["success_rate"] >= SUCCESS_BAR, best
+    assert best["normalized_score"] >= SCORE_BAR, best
+    assert best["success_rate"] >= SUCCESS_BAR, best
 
 
 def test_sigterm_checkpoints_and_the_next_start_resumes(server, start_worker, tmp_path):

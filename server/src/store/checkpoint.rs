@@ -11,7 +11,7 @@ use std::path::{Path, PathBuf};
 /// checkpoints: the goal reached in most episodes. Below it, one success in ten
 /// episodes is luck, and ranking on it made an early, poor checkpoint "best" in a
 /// CI run (normalized 0.59 on fresh seeds, against 0.9 at other evaluations).
-pub const MAJORITY_SUCCESS: f64 = 0.5;
+const MAJORITY_SUCCESS: f64 = 0.5;
 
 /// Whether an evaluation `(success rate, return)` makes a better checkpoint than
 /// `old`: the higher success rate wins where it reaches the goal in most episodes,
