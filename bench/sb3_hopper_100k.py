@@ -2,7 +2,7 @@
 examples/sac/hopper.toml, with the same evaluation schedule.
 
 tests/test_slow_hopper.py trains stirl's SAC for 100k env steps at the SB3 / rl-zoo defaults
-(ALGORITHMS.md §2) and asks for a deterministic eval return >= 1500. This runs SB3's own SAC
+(docs/algorithms.md §2) and asks for a deterministic eval return >= 1500. This runs SB3's own SAC
 on the same budget and settings (hidden 256-256, lr 3e-4, batch 256, buffer 1e6, gamma 0.99,
 tau 0.005, automatic entropy coefficient from 1.0 toward -|A|, 10 000 uniform random steps,
 one gradient step per env step), and evaluates it the same way: every 10 000 env steps, 10

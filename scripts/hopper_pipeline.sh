@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# The Hopper-v5 IRL pipeline (issue 3), end to end with the project's own jobs:
+# The Hopper-v5 IRL pipeline, end to end with the project's own jobs:
 #   1. SAC expert: examples/sac/hopper.toml with total_env_steps = $EXPERT_STEPS;
 #   2. 16 deterministic expert trajectories: examples/collect/hopper.toml;
 #   3. ST-IRL-WC from 1 of them: examples/irl/hopper_st_irl.toml (f-IRL's settings)
@@ -7,8 +7,8 @@
 # It ends with one summary: the expert's eval return, the dataset's mean return, the
 # IRL job's eval ratio (best and last), and each phase's budget and wall-clock.
 # The defaults are the real budgets (rl-zoo's 1M expert steps, the paper's 200
-# iterations): days on a CPU box. The README's "Hopper pipeline" gives the budget
-# measured here.
+# iterations): days on a CPU box. docs/measurements.md ("The Hopper-v5 IRL pipeline")
+# has a run at a shorter budget.
 #
 # Usage: [EXPERT_STEPS=N] [IRL_ITERATIONS=N] scripts/hopper_pipeline.sh [DATA_DIR]
 # Needs a set-up checkout (scripts/setup.sh).

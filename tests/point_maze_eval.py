@@ -1,6 +1,6 @@
-"""Scoring a PointMaze IRL job's policy for the learning bars (ALGORITHMS.md §7):
+"""Scoring a PointMaze IRL job's policy for the learning bars (docs/algorithms.md §7):
 PointMaze returns are negative, so the bar is the normalized score
-(R - R_random) / (R_expert - R_random), with success = ending within 0.05 of the goal.
+(R - R_random) / (R_expert - R_random), with success = ending inside the goal disc.
 
 `best_on_fresh_seeds` re-evaluates the job's best checkpoint (the one `collect`,
 `stirl transfer` and `stirl plot-maze` use by default) in-process on episodes with

@@ -4,8 +4,8 @@ for a smoke budget (2 iterations), which must finish with finite metrics and a
 reward checkpoint; then a transfer job on PointMazeIV with the ST-IRL reward, the
 random-policy reference, and the refusals of rewards that do not fit. Also the IRL
 bad-input cases. Learning quality at a real budget is asserted elsewhere, in CI:
-the normalized score by tests/test_crash_recovery.py (its expert from
-`expert_dataset` below), the success rate by tests/test_irl_success.py."""
+ST-IRL's by tests/test_crash_recovery.py, the transfer's by
+tests/test_transfer_chain.py."""
 
 from __future__ import annotations
 
@@ -43,20 +43,6 @@ def collect_dataset(server, tmp_path, expert_id: str) -> str:
     # Progress counts the episodes' env steps (1 x 100), not the spec's nominal RL budget.
     assert (collected.progress.env_steps, collected.progress.total_env_steps) == (100, 100), collected.progress
     return collected.reason.removeprefix("wrote dataset ")
-
-
-def expert_dataset(server, tmp_path) -> tuple[jobs_pb2.Job, str]:
-    """The PointMaze expert example at its full budget (40 000 steps), finished, and
-    the id of the 1-trajectory dataset the collect example rolls out of its best
-    checkpoint. Prints whether that demonstration ends at the goal: SAC on the true
-    reward rarely does (README, "Why PointMaze is hard for SAC")."""
-    expert = wait_final(server, submit(server, EXAMPLES / "sac" / "point_maze_expert.toml"), 900)
-    assert expert.state == jobs_pb2.JOB_STATE_SUCCEEDED, expert.reason
-    dataset_id = collect_dataset(server, tmp_path, expert.id)
-    dataset = server.jobs.GetDataset(jobs_pb2.GetDatasetRequest(id=dataset_id))
-    print(f"expert: eval return {expert.progress.eval_return:.1f}; demonstration return {dataset.mean_return:.1f}, "
-          f"ends at the goal: {dataset.success_rate == 1.0}")
-    return expert, dataset_id
 
 
 def irl_smoke_spec(dataset_id: str) -> str:
@@ -188,4 +174,12 @@ def check_transfer(server, tmp_path, reward_job: str, expert_job: str) -> None:
         bad.write_text(text.replace('env = "stirl/PointMazeIV-v0"', f'env = "{env}"').replace(f'checkpoint = "{reward_job}"', f'checkpoint = "{reference}"'))
         out = cli(server, "submit", str(bad))
         assert out.returncode == 1 and message in out.stderr, (message, out.stderr)
+    assert len(server.jobs.ListJobs(jobs_pb2.ListJobsRequest()).jobs) == before, "a refused transfer left a job behind"
+    # `stirl transfer` into a list with one env of another family refuses it all
+    # in one line before submitting anything, including the PointMaze target listed first.
+    out = cli(server, "transfer", reward_job, "--envs", "stirl/PointMazeII-v0,InvertedPendulum-v5", "--steps", "2000")
+    lines = out.stderr.strip().splitlines()
+    assert out.returncode == 1 and len(lines) == 1, out.stderr
+    assert lines[0] == (f"error: the reward `{reward_job}` was learned on stirl/PointMaze-v0 (PointMaze family) and does not apply to "
+                        "InvertedPendulum-v5 (InvertedPendulum family); nothing was submitted"), out.stderr
     assert len(server.jobs.ListJobs(jobs_pb2.ListJobsRequest()).jobs) == before, "a refused transfer left a job behind"

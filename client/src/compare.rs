@@ -11,7 +11,7 @@ use stirl_proto::v1::GetJobRequest;
 
 /// The tag used when the requested one was logged by none of the jobs.
 pub const FALLBACK_TAG: &str = "eval/return";
-/// The Wasserstein estimate W_est of ST-IRL jobs (ALGORITHMS.md §4.1).
+/// The Wasserstein estimate W_est of ST-IRL jobs (docs/algorithms.md §4.1).
 pub const W_TAG: &str = "irl/wasserstein";
 
 /// One line of `metrics.jsonl`. A non-finite value is written as `null`.

@@ -2,7 +2,6 @@
 #![forbid(unsafe_code)]
 
 pub mod compare;
-pub mod demo;
 pub mod embedded;
 pub mod maze;
 pub mod plot;
@@ -11,6 +10,8 @@ pub mod progress;
 pub mod reward_report;
 pub mod reward_net;
 pub mod rollouts;
+pub mod stats;
+pub mod study;
 pub mod sweep;
 pub mod transfer;
 

@@ -10,6 +10,23 @@ use stirl::embedded::{Embedded, LocalArgs};
 use stirl::{connect, grpc, progress, read_spec, state_name, Connection};
 use stirl_proto::v1::*;
 
+/// `stirl demo`'s budget (docs/algorithms.md, "The transfer study").
+const DEMO_IRL_ITERATIONS: u32 = 100;
+const DEMO_TRANSFER_STEPS: u64 = 10_000;
+
+/// The flags `stirl demo` and `stirl study` share.
+#[derive(Debug, Clone, clap::Args)]
+struct StudyArgs {
+    #[command(flatten)]
+    local: LocalArgs,
+    /// Where the PNG, the JSON report and the CSV go (default: DATA_DIR/report).
+    #[arg(long)]
+    output_dir: Option<PathBuf>,
+    /// Target variants, comma-separated.
+    #[arg(long, value_delimiter = ',', default_values_t = stirl::study::VARIANTS.map(String::from))]
+    variants: Vec<String>,
+}
+
 #[derive(Parser)]
 #[command(name = "stirl", version, about = "stirl: inverse RL training service")]
 struct Cli {
@@ -31,24 +48,44 @@ enum Cmd {
         #[arg(long, env = "STIRL_DATA_DIR", default_value = "./stirl-data")]
         data_dir: PathBuf,
     },
-    /// The embedded PointMaze reward-transfer demo: ST-IRL on the shipped expert
-    /// trajectory, then SAC on the learned reward in the five maze variants
-    /// beside SAC on the true reward and a random policy; a table and pictures.
+    /// The embedded PointMaze reward-transfer demo: `stirl study` with one seed
+    /// (ST-IRL on the shipped expert trajectory, then SAC on the learned reward in
+    /// the five maze variants beside SAC on the true reward and a random policy).
     Demo {
         #[command(flatten)]
-        local: LocalArgs,
+        study: StudyArgs,
+        /// Seeds (each an ST-IRL job and its transfer jobs).
+        #[arg(long, default_value_t = 1)]
+        seeds: u32,
+        /// ST-IRL iterations; fewer than the study's 150, to fit 10 minutes on 2 cores.
+        #[arg(long, default_value_t = DEMO_IRL_ITERATIONS)]
+        irl_iterations: u32,
+        /// Env steps of each transfer-phase learner; fewer than the study's 20 000.
+        #[arg(long, default_value_t = DEMO_TRANSFER_STEPS)]
+        transfer_steps: u64,
         /// Its own folder (not STIRL_DATA_DIR): an earlier demo's jobs may stay in it.
         #[arg(long, default_value = "./stirl-demo")]
         data_dir: PathBuf,
-        /// Where the PNGs and the JSON report go (default: DATA_DIR/demo).
-        #[arg(long)]
-        output_dir: Option<PathBuf>,
+    },
+    /// The multi-seed PointMaze transfer study, in embedded mode: per seed, ST-IRL
+    /// on the shipped expert trajectory, then per variant SAC on the frozen learned
+    /// reward and on the true reward at the same budget and seed, and a random
+    /// policy; one table with 95 % intervals over seeds, JSON, CSV and a PNG grid.
+    Study {
+        #[command(flatten)]
+        study: StudyArgs,
+        /// Seeds (each an ST-IRL job and its transfer jobs).
+        #[arg(long, default_value_t = 5)]
+        seeds: u32,
         /// ST-IRL iterations (default: examples/demo/point_maze_st_irl.toml's).
         #[arg(long)]
         irl_iterations: Option<u32>,
         /// Env steps of each transfer-phase learner (default: examples/demo/point_maze_transfer.toml's).
         #[arg(long)]
         transfer_steps: Option<u64>,
+        /// Its own folder (not STIRL_DATA_DIR): an earlier study's jobs may stay in it.
+        #[arg(long, default_value = "./stirl-study")]
+        data_dir: PathBuf,
     },
     /// Submit a job spec (TOML).
     Submit {
@@ -199,6 +236,13 @@ fn main() {
     }
 }
 
+/// `stirl demo` and `stirl study`: the same run, with their own budgets.
+async fn run_study(study: StudyArgs, seeds: u32, irl_iterations: Option<u32>, transfer_steps: Option<u64>, data_dir: &std::path::Path) -> anyhow::Result<i32> {
+    let output_dir = study.output_dir.unwrap_or_else(|| data_dir.join("report"));
+    let opt = stirl::study::Options { seeds, irl_iterations, transfer_steps, variants: study.variants, output_dir: &output_dir };
+    stirl::study::run(data_dir, &study.local, opt).await
+}
+
 fn exit_code(job: &Job) -> i32 {
     if state_name(job) == "succeeded" { 0 } else { 1 }
 }
@@ -212,11 +256,8 @@ async fn run(cli: Cli) -> anyhow::Result<i32> {
             Ok(0)
         }
         Cmd::Run { spec, local, data_dir } => run_embedded(&spec, &local, &data_dir).await,
-        Cmd::Demo { local, data_dir, output_dir, irl_iterations, transfer_steps } => {
-            let output_dir = output_dir.unwrap_or_else(|| data_dir.join("demo"));
-            let opt = stirl::demo::Options { irl_iterations, transfer_steps, output_dir: &output_dir };
-            stirl::demo::run(&data_dir, &local, opt).await
-        }
+        Cmd::Demo { study, seeds, irl_iterations, transfer_steps, data_dir } => run_study(study, seeds, Some(irl_iterations), Some(transfer_steps), &data_dir).await,
+        Cmd::Study { study, seeds, irl_iterations, transfer_steps, data_dir } => run_study(study, seeds, irl_iterations, transfer_steps, &data_dir).await,
         Cmd::Submit { spec, watch } => {
             let spec = read_spec(&spec)?;
             let mut client = connect(&cli.conn).await?;
@@ -331,6 +372,7 @@ async fn run(cli: Cli) -> anyhow::Result<i32> {
             }
             let plans = envs.iter().map(|env| stirl::transfer::plan(&base, &reward, env)).collect::<anyhow::Result<Vec<_>>>()?;
             let mut client = connect(&cli.conn).await?;
+            stirl::transfer::check_reward_family(&mut client, &reward, &plans).await?;
             let report = stirl::transfer::run(&mut client, &plans).await?;
             print!("{}", stirl::transfer::table(&report.rows));
             if let Some(path) = json {

@@ -1,4 +1,4 @@
-//! The PointMaze geometry (ALGORITHMS.md §9.1) and the `stirl plot-maze`
+//! The PointMaze geometry (docs/algorithms.md §9.1) and the `stirl plot-maze`
 //! picture: the maze, rollouts of a policy, and optionally a learned reward
 //! as a heat map (the paper's Fig. 9).
 //!
@@ -27,9 +27,9 @@ pub const ARENA: Rect = [0.0, 0.0, 1.0, 1.0];
 pub const START: (f64, f64) = (0.5, 0.1);
 /// Uniform, per coordinate.
 pub const START_NOISE: f64 = 0.02;
-pub const GOAL: (f64, f64) = (0.5, 0.9);
-/// Success: ending within this distance of the goal.
-pub const GOAL_RADIUS: f64 = 0.05;
+pub const GOAL: (f64, f64) = (0.5, 0.8);
+/// The goal disc's radius; success: ending inside it.
+pub const GOAL_RADIUS: f64 = 0.1;
 pub const POINT_RADIUS: f64 = 0.03;
 pub const WALL_THICKNESS: f64 = 0.04;
 
@@ -51,7 +51,7 @@ pub struct Layout {
     pub height: f64,
 }
 
-/// The six variants of ALGORITHMS.md §9.1, as `MAZE_VARIANTS`.
+/// The six variants of docs/algorithms.md §9.1, as `MAZE_VARIANTS`.
 pub const LAYOUTS: [Layout; 6] = [
     Layout { env: "stirl/PointMaze-v0", anchored: Anchor::Left, length: 2.0 / 3.0, height: 1.0 / 2.0 },
     Layout { env: "stirl/PointMazeI-v0", anchored: Anchor::Left, length: 2.0 / 3.0, height: 1.0 / 3.0 },
@@ -384,6 +384,22 @@ pub fn write_png(path: &Path, pic: &Picture) -> anyhow::Result<()> {
     Ok(())
 }
 
+/// Draws `pics` as panels of `WIDTH × HEIGHT`, `cols` to a row, into one PNG at `path`.
+pub fn write_grid_png(path: &Path, pics: &[Picture], cols: usize) -> anyhow::Result<()> {
+    anyhow::ensure!(!pics.is_empty() && cols > 0, "a grid needs at least one picture and one column");
+    let rows = pics.len().div_ceil(cols);
+    let root = BitMapBackend::new(path, (WIDTH * cols.min(pics.len()) as u32, HEIGHT * rows as u32)).into_drawing_area();
+    let panels = root.split_evenly((rows, cols.min(pics.len())));
+    for (panel, pic) in panels.iter().zip(pics) {
+        draw(panel, pic).map_err(|e| anyhow::anyhow!("{}: {e:#}", path.display()))?;
+    }
+    for panel in panels.iter().skip(pics.len()) {
+        panel.fill(&WHITE).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
+    }
+    root.present().map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
+    Ok(())
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -395,7 +411,7 @@ mod tests {
 
     #[test]
     fn walls_follow_the_table_of_algorithms_md() {
-        // ALGORITHMS.md §9.1: anchored, ℓ, h per variant; the wall is 0.04 thick.
+        // docs/algorithms.md §9.1: anchored, ℓ, h per variant; the wall is 0.04 thick.
         let m = layout("stirl/PointMaze-v0");
         assert_eq!(m.wall(), [0.0, 0.48, 2.0 / 3.0, 0.52]);
         assert_eq!(m.gap(), (2.0 / 3.0, 1.0));
@@ -427,7 +443,7 @@ mod tests {
     fn paths_run_to_absorption_and_success_is_the_last_position() {
         // Episode 0 ends at the goal; episode 1 is absorbed after 1 step, far from it.
         let obs = Array3::from_shape_vec((2, 3, 4), vec![
-            0.5, 0.1, 0.0, 0.0, 0.5, 0.5, 0.0, 0.0, 0.52, 0.88, 0.0, 0.0, //
+            0.5, 0.1, 0.0, 0.0, 0.5, 0.5, 0.0, 0.0, 0.52, 0.75, 0.0, 0.0, //
             0.5, 0.1, 0.0, 0.0, 0.6, 0.2, 0.0, 0.0, 0.6, 0.2, 0.0, 0.0,
         ])
         .unwrap();
@@ -438,7 +454,9 @@ mod tests {
         assert_eq!(paths[1].len(), 2);
         assert!((paths[0][2].0 - 0.52).abs() < 1e-6 && (paths[1][1].1 - 0.2).abs() < 1e-6);
         assert_eq!(successes(&paths), 1);
-        assert_eq!(successes(&[vec![(0.5 + GOAL_RADIUS * 1.01, 0.9)]]), 0);
+        assert_eq!(successes(&[vec![(0.5 + GOAL_RADIUS * 1.01, 0.8)]]), 0);
+        // Passing through the disc is not a success: only the last position counts.
+        assert_eq!(successes(&[vec![(0.5, 0.8), (0.5, 0.95)]]), 0);
     }
 
     #[test]

@@ -11,7 +11,8 @@ use crate::maze::{self, Heat, Picture};
 use crate::rollouts::{collect_spec, resolve_checkpoint, submit_collect, wait_dataset, Source};
 use crate::{grpc, reward_net, Client};
 use std::path::{Path, PathBuf};
-use stirl_proto::v1::{GetJobRequest, ListArtifactsRequest};
+use stirl_proto::v1::{GetJobRequest, Job, ListArtifactsRequest};
+use stirl_server::store::checkpoint::RewardManifest;
 
 /// Cells per side of the heat map's grid.
 pub const HEAT_GRID: usize = 100;
@@ -72,7 +73,7 @@ impl std::fmt::Display for Drawn {
         let mode = mode(self.stochastic);
         writeln!(f, "plot-maze: job {} ({}) on {}, checkpoint {}", self.job, self.job_name, self.env, self.checkpoint)?;
         writeln!(f, "  rollouts  {} {mode} (collect job {}, dataset {})", self.episodes, self.collect, self.dataset)?;
-        writeln!(f, "  success   {}/{} end within {} of the goal", self.reached, self.episodes, maze::GOAL_RADIUS)?;
+        writeln!(f, "  success   {}/{} end inside the goal disc (radius {})", self.reached, self.episodes, maze::GOAL_RADIUS)?;
         if let Some(h) = &self.heat {
             writeln!(f, "  reward    {} on a {n}x{n} grid: min {:.4}, max {:.4} ({}, iteration {})", h.label, h.min, h.max, h.algorithm, h.iteration, n = HEAT_GRID)?;
         }
@@ -100,25 +101,10 @@ pub async fn draw(client: &mut Client, target: &str, opt: Options<'_>) -> anyhow
     if opt.reward_heatmap {
         anyhow::ensure!(spec.kind == "irl", "--reward-heatmap draws the learned reward of an irl job; job {job_id} is a `{}` job", spec.kind);
     }
-    let artifacts = grpc(client.list_artifacts(ListArtifactsRequest { job_id: job_id.clone() }).await)?.artifacts;
-    let checkpoint = resolve_checkpoint(client, &job_id, &artifacts, requested, "policy.safetensors", "a policy").await?;
-
-    let heat = if opt.reward_heatmap {
-        tch::set_num_threads(1);
-        let learned = reward_net::fetch(client, &job_id, &checkpoint).await?;
-        anyhow::ensure!(learned.manifest.obs_dim == 4, "checkpoint {checkpoint}'s reward scores {}-wide observations; PointMaze observes (x, y, vx, vy)", learned.manifest.obs_dim);
-        let values = learned.score(&heat_states(HEAT_GRID))?;
-        Some((Heat { n: HEAT_GRID, values, label: "r_θ(x, y, 0, 0)".into() }, learned.reward))
-    } else {
-        None
-    };
-
+    let checkpoint = policy_checkpoint(client, &job_id, requested).await?;
+    let heat = if opt.reward_heatmap { Some(reward_heat(client, &job_id, &checkpoint).await?) } else { None };
+    let Rollout { checkpoint, collect, dataset, paths } = rollouts_of(client, &job, checkpoint, opt.episodes, opt.stochastic).await?;
     let mode = mode(opt.stochastic);
-    let source = Source::Policy { checkpoint: checkpoint.clone(), deterministic: !opt.stochastic };
-    let collect = submit_collect(client, collect_spec(&job, format!("{}-plot-maze", job.name), &source, opt.episodes)).await?;
-    eprintln!("collect job {collect} ({} {mode} episodes of {job_id} {checkpoint})", opt.episodes);
-    let (dataset, data) = wait_dataset(client, &collect, "rollouts").await?;
-    let paths = maze::positions(&data);
     let reached = maze::successes(&paths);
 
     let notes = vec![format!("{reached}/{} end in the goal", paths.len()), format!("{mode} policy")];
@@ -141,6 +127,44 @@ pub async fn draw(client: &mut Client, target: &str, opt: Options<'_>) -> anyhow
         }),
         output: opt.output.to_path_buf(),
     })
+}
+
+/// `requested`, or `job_id`'s best checkpoint holding a policy.
+async fn policy_checkpoint(client: &mut Client, job_id: &str, requested: Option<String>) -> anyhow::Result<String> {
+    let artifacts = grpc(client.list_artifacts(ListArtifactsRequest { job_id: job_id.to_string() }).await)?.artifacts;
+    resolve_checkpoint(client, job_id, &artifacts, requested, "policy.safetensors", "a policy").await
+}
+
+/// The learned reward of `job_id`'s `checkpoint` over the arena at rest, as a heat map.
+pub async fn reward_heat(client: &mut Client, job_id: &str, checkpoint: &str) -> anyhow::Result<(Heat, RewardManifest)> {
+    tch::set_num_threads(1);
+    let learned = reward_net::fetch(client, job_id, checkpoint).await?;
+    anyhow::ensure!(learned.manifest.obs_dim == 4, "checkpoint {checkpoint}'s reward scores {}-wide observations; PointMaze observes (x, y, vx, vy)", learned.manifest.obs_dim);
+    let values = learned.score(&heat_states(HEAT_GRID))?;
+    Ok((Heat { n: HEAT_GRID, values, label: "r_θ(x, y, 0, 0)".into() }, learned.reward))
+}
+
+/// Rollouts of one checkpoint's policy, gathered by a collect job on its job's env.
+pub struct Rollout {
+    pub checkpoint: String,
+    pub collect: String,
+    pub dataset: String,
+    /// The `(x, y)` path of each episode.
+    pub paths: Vec<Vec<(f64, f64)>>,
+}
+
+/// `episodes` rollouts of `job`'s best policy.
+pub async fn rollouts(client: &mut Client, job: &Job, episodes: u32, stochastic: bool) -> anyhow::Result<Rollout> {
+    let checkpoint = policy_checkpoint(client, &job.id, None).await?;
+    rollouts_of(client, job, checkpoint, episodes, stochastic).await
+}
+
+async fn rollouts_of(client: &mut Client, job: &Job, checkpoint: String, episodes: u32, stochastic: bool) -> anyhow::Result<Rollout> {
+    let source = Source::Policy { checkpoint: checkpoint.clone(), deterministic: !stochastic };
+    let collect = submit_collect(client, collect_spec(job, format!("{}-plot-maze", job.name), &source, episodes)).await?;
+    eprintln!("collect job {collect} ({episodes} {} episodes of {} {checkpoint})", mode(stochastic), job.id);
+    let (dataset, data) = wait_dataset(client, &collect, "rollouts").await?;
+    Ok(Rollout { checkpoint, collect, dataset, paths: maze::positions(&data) })
 }
 
 #[cfg(test)]

@@ -1,18 +1,18 @@
 //! An IRL checkpoint's learned reward `r_θ(s)`, loaded here with the server's own
-//! reward network code (ALGORITHMS.md §6) and scored on the CPU: shared by
+//! reward network code (docs/algorithms.md §6) and scored on the CPU: shared by
 //! `stirl reward-report` and `stirl plot-maze --reward-heatmap`.
 
 use crate::{download_artifact, Client};
 use anyhow::Context;
-use stirl_server::irl::nets::RewardNet;
+use stirl_server::irl::nets::{RewardBound, RewardNet};
 use stirl_server::irl::obs_norm::{maybe_apply, ObsNorm};
 use stirl_server::store::checkpoint::{Manifest, RewardManifest};
 use tch::{nn, Device, Tensor};
 
-/// Loads `reward.safetensors` into the reward network of ALGORITHMS.md §6.
-pub fn load_reward(bytes: &[u8], obs_dim: i64, hidden: i64) -> anyhow::Result<(nn::VarStore, RewardNet)> {
+/// Loads `reward.safetensors` into the reward network of docs/algorithms.md §6.
+pub fn load_reward(bytes: &[u8], obs_dim: i64, hidden: i64, bound: RewardBound) -> anyhow::Result<(nn::VarStore, RewardNet)> {
     let vs = nn::VarStore::new(Device::Cpu);
-    let net = RewardNet::new(&vs.root(), obs_dim, hidden);
+    let net = RewardNet::new(&vs.root(), obs_dim, hidden, bound);
     let tensors = stirl_server::learn::weights::from_safetensors(bytes).context("reward.safetensors")?;
     let vars = vs.variables();
     if let Some(extra) = tensors.keys().find(|k| !vars.contains_key(*k)) {
@@ -61,7 +61,7 @@ pub async fn fetch(client: &mut Client, job_id: &str, checkpoint: &str) -> anyho
     let manifest: Manifest = serde_json::from_slice(&download_artifact(client, job_id, &format!("checkpoints/{checkpoint}/manifest.json")).await?).context("manifest.json")?;
     let reward = manifest.reward.clone().with_context(|| format!("checkpoint {checkpoint} has no reward section in its manifest"))?;
     let bytes = download_artifact(client, job_id, &format!("checkpoints/{checkpoint}/reward.safetensors")).await?;
-    let (vs, net) = load_reward(&bytes, manifest.obs_dim as i64, reward.hidden as i64)?;
+    let (vs, net) = load_reward(&bytes, manifest.obs_dim as i64, reward.hidden as i64, reward.bound)?;
     let norm = ObsNorm::for_reward(&reward, manifest.obs_dim, Device::Cpu).map_err(|e| anyhow::anyhow!("checkpoint {checkpoint}: {e}"))?;
     Ok(LearnedReward { manifest, reward, vs, net, norm })
 }
@@ -73,10 +73,10 @@ mod tests {
     #[test]
     fn a_saved_reward_net_loads_and_scores_like_the_original() {
         let vs = nn::VarStore::new(Device::Cpu);
-        let net = RewardNet::new(&vs.root(), 3, 8);
+        let net = RewardNet::new(&vs.root(), 3, 8, RewardBound::Tanh);
         let named: Vec<(String, Tensor)> = vs.variables().into_iter().collect();
         let bytes = stirl_server::learn::weights::to_safetensors(&named, None).unwrap();
-        let (_vs2, loaded) = load_reward(&bytes, 3, 8).unwrap();
+        let (_vs2, loaded) = load_reward(&bytes, 3, 8, RewardBound::Tanh).unwrap();
         let states = [0.1f32, -0.2, 0.3, 1.0, 2.0, -3.0];
         let want: Vec<f64> = Vec::<f32>::try_from(&tch::no_grad(|| net.forward(&Tensor::from_slice(&states).view([2, 3])))).unwrap().into_iter().map(f64::from).collect();
         assert_eq!(score(&loaded, None, &states, 3).unwrap(), want);
@@ -87,7 +87,7 @@ mod tests {
         let want: Vec<f64> = Vec::<f32>::try_from(&tch::no_grad(|| net.forward(&Tensor::from_slice(&by_hand).view([2, 3])))).unwrap().into_iter().map(f64::from).collect();
         let got = score(&loaded, Some(&norm), &states, 3).unwrap();
         assert!(got.iter().zip(&want).all(|(g, w)| (g - w).abs() < 1e-6), "{got:?} vs {want:?}");
-        let err = load_reward(&bytes, 3, 16).err().unwrap().to_string();
+        let err = load_reward(&bytes, 3, 16, RewardBound::Tanh).err().unwrap().to_string();
         assert!(err.contains("expected [16, 3]") || err.contains("expected [16, 16]") || err.contains("expected [1, 16]") || err.contains("expected [16]"), "{err}");
     }
 }

@@ -1,5 +1,5 @@
 //! `stirl reward-report JOB`: how well an IRL job's learned reward `r_θ` tracks
-//! the env's true per-step reward (ALGORITHMS.md §8, the paper's Fig. 6).
+//! the env's true per-step reward (docs/algorithms.md §8, the paper's Fig. 6).
 //!
 //! States with their true rewards come from two `collect` jobs this command
 //! submits, one with uniformly random actions and one rolling out the job's final

@@ -1,8 +1,11 @@
 //! `stirl transfer`: a learned reward trained on in several envs, beside the two
-//! references of ALGORITHMS.md §9 (SAC on the true reward, a random policy), and
+//! references of docs/algorithms.md §9 (SAC on the true reward, a random policy), and
 //! the report that compares them.
 
-use crate::{state_name, status_line, Client};
+use crate::{download_artifact, state_name, status_line, Client};
+use anyhow::Context;
+use stirl_server::irl::frozen::env_family;
+use stirl_server::store::checkpoint::Manifest;
 use stirl_server::api::job_api::is_final;
 use indicatif::{ProgressBar, ProgressStyle};
 use std::collections::HashMap;
@@ -35,7 +38,7 @@ pub fn plan(base: &JobSpec, reward: &str, env: &str) -> anyhow::Result<EnvJobs> 
     let true_reward = JobSpec { env: env.to_string(), reward: None, name: Some(format!("true-reward-{short}")), ..base.clone() };
     let transfer = JobSpec {
         name: Some(format!("transfer-{short}")),
-        reward: Some(RewardSpec { hidden: None, checkpoint: Some(reward.to_string()) }),
+        reward: Some(RewardSpec { hidden: None, checkpoint: Some(reward.to_string()), bound: None }),
         ..true_reward.clone()
     };
     let episodes = base.eval.as_ref().and_then(|e| e.episodes).unwrap_or(10);
@@ -118,6 +121,24 @@ pub async fn wait_all(client: &mut Client, ids: &[String]) -> anyhow::Result<Has
         polls += 1;
         tokio::time::sleep(Duration::from_secs(2)).await;
     }
+}
+
+/// Refuses, before anything is submitted, a reward learned in another env family
+/// than a target's (the server refuses it too, but only job by job, after the
+/// earlier targets' jobs have started).
+pub async fn check_reward_family(client: &mut Client, reward: &str, plans: &[EnvJobs]) -> anyhow::Result<()> {
+    let (job, folder) = match reward.split_once('/') {
+        Some((job, folder)) => (job, folder.to_string()),
+        None => (reward, String::from_utf8_lossy(&download_artifact(client, reward, "checkpoints/best.txt").await?).trim().to_string()),
+    };
+    let manifest: Manifest = serde_json::from_slice(&download_artifact(client, job, &format!("checkpoints/{folder}/manifest.json")).await?)
+        .with_context(|| format!("`{reward}`: unreadable manifest.json"))?;
+    anyhow::ensure!(manifest.reward.is_some(), "`{reward}`: checkpoint {folder} holds no learned reward (only irl jobs write one)");
+    for p in plans {
+        let (from, to) = (env_family(&manifest.env), env_family(&p.env));
+        anyhow::ensure!(from == to, "the reward `{reward}` was learned on {} ({from} family) and does not apply to {} ({to} family); nothing was submitted", manifest.env, p.env);
+    }
+    Ok(())
 }
 
 /// Submits every plan's jobs, names them on stderr, follows them to their end

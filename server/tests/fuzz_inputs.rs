@@ -77,6 +77,7 @@ mod spec_fuzz {
         Divergence,
         Source,
         Optimizer,
+        Bound,
     }
 
     /// Every key of the TOML job spec: (section, key, type).
@@ -137,6 +138,7 @@ mod spec_fuzz {
         ("critic", "hidden", Ty::U32),
         ("reward", "hidden", Ty::U32),
         ("reward", "checkpoint", Ty::Text),
+        ("reward", "bound", Ty::Bound),
         ("collect", "job", Ty::Text),
         ("collect", "checkpoint", Ty::Text),
         ("collect", "episodes", Ty::U32),
@@ -218,6 +220,7 @@ mod spec_fuzz {
             Ty::Divergence => prop_oneof![4 => words(&["fkl", "rkl", "js"]), 1 => words(&["", "kl"])].boxed(),
             Ty::Source => prop_oneof![4 => words(&["reward", "critic"]), 1 => words(&["", "env"])].boxed(),
             Ty::Optimizer => prop_oneof![4 => words(&["rmsprop", "adam", "sgd"]), 1 => words(&["", "lbfgs"])].boxed(),
+            Ty::Bound => prop_oneof![4 => words(&["clamp", "tanh"]), 1 => words(&["", "Tanh", "sigmoid"])].boxed(),
         }
     }
 

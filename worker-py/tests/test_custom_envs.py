@@ -1,4 +1,4 @@
-"""The stirl/ custom envs: PointMaze family (ALGORITHMS.md §9.1) and broken-leg Ants (§9.2)."""
+"""The stirl/ custom envs: PointMaze family (docs/algorithms.md §9.1) and broken-leg Ants (§9.2)."""
 
 import subprocess
 import sys
@@ -13,6 +13,7 @@ from stirl_worker.envs import make_env, registry_env_ids
 from stirl_worker.envs_custom import ANT_BROKEN_LEGS, ANT_IDS, ENV_IDS, MAZE_IDS
 from stirl_worker.envs_custom.ant_broken import leg_joint_names
 from stirl_worker.envs_custom.layouts import MAZE_VARIANTS
+from stirl_worker.envs_custom.scripted_expert import WaypointExpert
 
 ALL_JOINTS = [j for leg in (1, 2, 3, 4) for j in leg_joint_names(leg)]
 
@@ -77,7 +78,7 @@ def _layout(env_id):
 
 
 def test_layouts_match_spec():
-    spec = {  # id: (anchored, length, height), ALGORITHMS.md §9.1
+    spec = {  # id: (anchored, length, height), docs/algorithms.md §9.1
         "stirl/PointMaze-v0": ("left", 2 / 3, 1 / 2),
         "stirl/PointMazeI-v0": ("left", 2 / 3, 1 / 3),
         "stirl/PointMazeII-v0": ("left", 2 / 3, 2 / 3),
@@ -92,14 +93,15 @@ def test_layouts_match_spec():
         x0, y0, x1, y1 = lay.wall
         assert (y0, y1) == pytest.approx((height - 0.02, height + 0.02))
         assert (x0, x1) == pytest.approx((0.0, length) if anchored == "left" else (1 - length, 1))
-        assert lay.start == (0.5, 0.1) and lay.goal == (0.5, 0.9) and lay.goal_radius == 0.05
+        assert lay.start == (0.5, 0.1) and lay.goal == (0.5, 0.8) and lay.goal_radius == 0.1
         # The MuJoCo model's inner wall box is the layout's rectangle.
         m = env.unwrapped.model
         g = m.geom("wall").id
         assert m.geom_pos[g][:2] == pytest.approx([(x0 + x1) / 2, (y0 + y1) / 2])
         assert m.geom_size[g][:2] == pytest.approx([(x1 - x0) / 2, (y1 - y0) / 2])
         assert m.geom("point").size[0] == pytest.approx(0.03)
-        assert m.site("goal").pos[:2] == pytest.approx([0.5, 0.9])
+        assert m.site("goal").pos[:2] == pytest.approx([0.5, 0.8])
+        assert m.site("goal").size[0] == pytest.approx(0.1)  # the drawn disc is the success disc
         env.close()
 
 
@@ -118,25 +120,13 @@ def _run(env, policy, seed=0):
 
 
 def _detour_policy(layout):
-    """Through the middle of the gap at the wall's free end, then to the goal."""
-    xg, h = sum(layout.gap) / 2, layout.height
-    waypoints = [np.array([xg, h - 0.08]), np.array([xg, h + 0.08]), np.array(layout.goal)]
-    state = {"k": 0}
-
-    def policy(obs):
-        p, v = obs[:2], obs[2:]
-        while state["k"] < 2 and np.linalg.norm(p - waypoints[state["k"]]) < 0.06:
-            state["k"] += 1
-        target = waypoints[state["k"]]
-        if state["k"] < 2:
-            return np.clip(20.0 * (target - p), -1.0, 1.0)
-        return np.clip(8.0 * (target - p) - 0.5 * v, -1.0, 1.0)  # settle on the goal
-
-    return policy
+    """The scripted expert: through the middle of the gap at the wall's free end, then the goal."""
+    expert = WaypointExpert(layout)
+    return expert.act
 
 
 def _straight_policy(obs):
-    d = np.array([0.5, 0.9]) - obs[:2]
+    d = np.array([0.5, 0.8]) - obs[:2]
     return d / np.abs(d).max()  # full force, straight at the goal
 
 
@@ -194,7 +184,8 @@ def test_detour_reaches_goal(env_id):
         _, info, steps = _run(env, _detour_policy(_layout(env_id)), seed=seed)
         assert steps == 100
         assert info["is_success"] is True  # what the worker reads on the last step
-        assert info["distance"] < 0.05
+        assert info["reached"] is True
+        assert info["distance"] < 0.02  # it holds the disc's centre
     env.close()
 
 
@@ -221,13 +212,13 @@ def test_reward_formula_and_success_flag():
     rng = np.random.default_rng(0)
     obs, info = env.reset(seed=3)
     assert info["is_success"] is False
-    goal = np.array([0.5, 0.9])
+    goal = np.array([0.5, 0.8])
     for _ in range(100):
         a = rng.uniform(-1, 1, size=2)
         obs, r, terminated, truncated, info = env.step(a)
         dist = np.linalg.norm(obs[:2] - goal)
         assert r == pytest.approx(-dist - 0.001 * float(a @ a), abs=1e-12)
-        assert info["is_success"] == bool(dist <= 0.05)
+        assert info["is_success"] == bool(dist <= 0.1)
         assert terminated is False
     assert truncated is True
     env.close()
@@ -367,3 +358,20 @@ def test_ant_seeding_is_deterministic():
     a, b, c = trajectory(4), trajectory(4), trajectory(5)
     assert all(np.array_equal(x, y) for x, y in zip(a, b, strict=True))
     assert not np.array_equal(a[0], c[0])
+
+
+def test_reached_stays_true_after_leaving_the_disc_and_success_does_not():
+    """V's straight path is free: ride up through the goal disc into the top wall."""
+    env = gym.make("stirl/PointMazeV-v0")
+    obs, info = env.reset(seed=0)
+    assert (info["is_success"], info["reached"]) == (False, False)
+    seen = []
+    for _ in range(100):
+        obs, _, _, truncated, info = env.step(np.array([0.0, 1.0]))
+        seen.append((info["is_success"], info["reached"]))
+    assert truncated and obs[1] > 0.95  # resting against the top wall, 0.17+ above the goal
+    assert any(inside for inside, _ in seen), "the straight path crosses the disc"
+    assert (info["is_success"], info["reached"]) == (False, True)
+    env.reset(seed=1)
+    assert env.unwrapped._info()["reached"] is False  # reset clears it
+    env.close()

@@ -213,6 +213,8 @@ fn on_eval(service: &Arc<Service>, session: u64, r: EvalResult) {
         Some(format!("eval result is for policy v{}, the task asked for v{}", r.policy_version, request.policy.version))
     } else if !r.successes.is_empty() && r.successes.len() != r.returns.len() {
         Some("eval result has a success flag count that differs from its episodes".to_string())
+    } else if !r.reached.is_empty() && r.reached.len() != r.returns.len() {
+        Some("eval result has a reached flag count that differs from its episodes".to_string())
     } else {
         None
     };
@@ -221,7 +223,7 @@ fn on_eval(service: &Arc<Service>, session: u64, r: EvalResult) {
         lock(&job.rollouts).push_front(request);
         return reject(service, session, r.task_id, format!("{p} (from worker {worker}; the eval is re-queued)"));
     }
-    job.to_learner(LearnerMsg::Eval(EvalOutcome { policy_version: r.policy_version, returns: r.returns, lengths: r.lengths, successes: r.successes }));
+    job.to_learner(LearnerMsg::Eval(EvalOutcome { policy_version: r.policy_version, returns: r.returns, lengths: r.lengths, successes: r.successes, reached: r.reached }));
 }
 
 fn on_trajectory(service: &Arc<Service>, session: u64, t: Trajectory) {

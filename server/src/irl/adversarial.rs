@@ -1,4 +1,4 @@
-//! The replay-based adversarial baselines f-MAX-RKL and GAIL (ALGORITHMS.md §5):
+//! The replay-based adversarial baselines f-MAX-RKL and GAIL (docs/algorithms.md §5):
 //! a state-only discriminator trained with BCE (plus a gradient penalty) on expert
 //! states against the states of the SAC batch, one step before each SAC update;
 //! SAC's reward is read off its logit.

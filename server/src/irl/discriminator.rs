@@ -1,4 +1,4 @@
-//! Binary discriminators: f-IRL's (FKL/RKL/JS, ALGORITHMS.md §4.3) and the
+//! Binary discriminators: f-IRL's (FKL/RKL/JS, docs/algorithms.md §4.3) and the
 //! replay-based ones of f-MAX-RKL and GAIL (§5). Expert label 1, agent label 0,
 //! so at the optimum the logit is `ℓ(s) ≈ log ρE(s)/ρθ(s)`.
 

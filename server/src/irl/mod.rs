@@ -1,5 +1,5 @@
 //! IRL: the learned state-only reward, the Wasserstein critic and the
-//! discriminators, and their losses (ALGORITHMS.md §4–§6).
+//! discriminators, and their losses (docs/algorithms.md §4–§6).
 
 pub mod adversarial;
 pub mod covariance;

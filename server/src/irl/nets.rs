@@ -1,4 +1,4 @@
-//! The IRL networks, exactly as f-IRL defines them (ALGORITHMS.md §4.1, §6).
+//! The IRL networks, exactly as f-IRL defines them (docs/algorithms.md §4.1, §6).
 
 use crate::learn::init::linear;
 use tch::{nn, Tensor};
@@ -6,26 +6,65 @@ use tch::{nn, Tensor};
 /// Bound of the learned reward and of the discriminator logits.
 pub const OUTPUT_CLAMP: f64 = 10.0;
 
+/// How `r_θ`'s output is kept within ±10 (docs/algorithms.md, "The reward
+/// bound"). `Clamp` is f-IRL's hard clamp, whose gradient is zero outside the
+/// range; `Tanh` is `10 · tanh(x / 10)`, the same range with a gradient
+/// everywhere. Checkpoints written before the choice existed were clamped.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum RewardBound {
+    #[default]
+    Clamp,
+    Tanh,
+}
+
+impl RewardBound {
+    pub fn parse(name: &str) -> Option<Self> {
+        match name {
+            "clamp" => Some(Self::Clamp),
+            "tanh" => Some(Self::Tanh),
+            _ => None,
+        }
+    }
+
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Clamp => "clamp",
+            Self::Tanh => "tanh",
+        }
+    }
+
+    /// `x` bounded to ±10.
+    pub fn apply(self, x: &Tensor) -> Tensor {
+        match self {
+            Self::Clamp => x.clamp(-OUTPUT_CLAMP, OUTPUT_CLAMP),
+            Self::Tanh => (x / OUTPUT_CLAMP).tanh() * OUTPUT_CLAMP,
+        }
+    }
+}
+
 /// `r_θ(s)`: `Linear(d,h)` (no activation), `Linear(h,h)` + ReLU, `Linear(h,1)`,
-/// clamped to ±10. `h` is 64, or 128 for Ant.
+/// bounded to ±10 by `bound`. `h` is 64, or 128 for Ant.
 pub struct RewardNet {
     fc1: nn::Linear,
     fc2: nn::Linear,
     fc3: nn::Linear,
+    bound: RewardBound,
 }
 
 impl RewardNet {
-    pub fn new(root: &nn::Path, obs_dim: i64, hidden: i64) -> Self {
+    pub fn new(root: &nn::Path, obs_dim: i64, hidden: i64, bound: RewardBound) -> Self {
         Self {
             fc1: linear(root / "fc1", obs_dim, hidden),
             fc2: linear(root / "fc2", hidden, hidden),
             fc3: linear(root / "fc3", hidden, 1),
+            bound,
         }
     }
 
     /// Rewards of `[.., d]` states, shape `[..]`.
     pub fn forward(&self, obs: &Tensor) -> Tensor {
-        obs.apply(&self.fc1).apply(&self.fc2).relu().apply(&self.fc3).squeeze_dim(-1).clamp(-OUTPUT_CLAMP, OUTPUT_CLAMP)
+        self.bound.apply(&obs.apply(&self.fc1).apply(&self.fc2).relu().apply(&self.fc3).squeeze_dim(-1))
     }
 }
 
@@ -60,7 +99,7 @@ impl ResNet {
     }
 }
 
-/// The state-only discriminator of f-MAX-RKL and GAIL (ALGORITHMS.md §5): an MLP
+/// The state-only discriminator of f-MAX-RKL and GAIL (docs/algorithms.md §5): an MLP
 /// of `blocks` tanh layers of width `w`, then `Linear(w,1)`, clamped to ±10.
 pub struct TanhMlp {
     layers: Vec<nn::Linear>,
@@ -93,7 +132,7 @@ mod tests {
     #[test]
     fn reward_net_matches_a_hand_computed_value() {
         let vs = nn::VarStore::new(Device::Cpu);
-        let r = RewardNet::new(&vs.root(), 2, 2);
+        let r = RewardNet::new(&vs.root(), 2, 2, RewardBound::Clamp);
         // fc1: identity, fc2: [[1, -1], [0, 2]] + b (0, -1), fc3: (1, 1) + 0.5.
         set(&vs, "fc1.weight", &[1.0, 0.0, 0.0, 1.0], &[2, 2]);
         set(&vs, "fc1.bias", &[0.0, 0.0], &[2]);
@@ -104,6 +143,24 @@ mod tests {
         // s = (3, 1): h2 = relu((3-1, 2-1)) = (2, 1); r = 2 + 1 + 0.5 = 3.5. s = (100, 0): clamps to 10.
         let out = r.forward(&Tensor::from_slice(&[3.0f32, 1.0, 100.0, 0.0]).view([2, 2]));
         assert_eq!(Vec::<f32>::try_from(&out).unwrap(), [3.5, 10.0]);
+    }
+
+    #[test]
+    fn tanh_bound_is_ten_tanh_x_over_ten_with_a_gradient_past_the_range() {
+        let x = Tensor::from_slice(&[-30.0f64, -5.0, 0.0, 3.5, 10.0, 30.0]).set_requires_grad(true);
+        let y = RewardBound::Tanh.apply(&x);
+        let want = [-30.0f64, -5.0, 0.0, 3.5, 10.0, 30.0].map(|v| 10.0 * (v / 10.0).tanh());
+        for (got, want) in Vec::<f64>::try_from(&y).unwrap().iter().zip(want) {
+            assert!((got - want).abs() < 1e-12, "{got} vs {want}");
+        }
+        y.sum(tch::Kind::Double).backward();
+        // d/dx 10 tanh(x/10) = 1 - tanh²(x/10): 1 at 0, about 0.0099 at ±30 (a clamp gives 0 there).
+        let grad = Vec::<f64>::try_from(x.grad()).unwrap();
+        assert!((grad[2] - 1.0).abs() < 1e-12 && (grad[5] - (1.0 - 3f64.tanh().powi(2))).abs() < 1e-12, "{grad:?}");
+        let c = Tensor::from_slice(&[30.0f64]).set_requires_grad(true);
+        RewardBound::Clamp.apply(&c).sum(tch::Kind::Double).backward();
+        assert_eq!(f64::try_from(c.grad()).unwrap(), 0.0);
+        assert_eq!((RewardBound::parse("tanh"), RewardBound::parse("Tanh")), (Some(RewardBound::Tanh), None));
     }
 
     #[test]

@@ -1,6 +1,6 @@
 //! Observation normalisation with the expert's per-coordinate mean and std
 //! (`irl.normalize_obs`): the input transform of the adversarial discriminator
-//! (ALGORITHMS.md §5) and, when a job asks for it, of `r_θ` and the critic. A
+//! (docs/algorithms.md §5) and, when a job asks for it, of `r_θ` and the critic. A
 //! learned reward stores its statistics in the checkpoint manifest (§6), so a
 //! transfer job or a PyTorch user scores `r_θ((s - mean) / std)` as it was learned.
 

@@ -1,4 +1,4 @@
-//! One job's IRL state and its per-iteration update (ALGORITHMS.md §4, steps 3–4):
+//! One job's IRL state and its per-iteration update (docs/algorithms.md §4, steps 3–4):
 //! fit the critic (or discriminator) on expert against agent states, then take
 //! gradient steps on the reward.
 
@@ -67,7 +67,7 @@ impl IrlTrainer {
     pub fn new(settings: IrlSettings, expert: Tensor, device: Device) -> Self {
         let obs_dim = expert.size()[2];
         let reward_vs = nn::VarStore::new(device);
-        let reward = RewardNet::new(&reward_vs.root(), obs_dim, settings.reward_hidden as i64);
+        let reward = RewardNet::new(&reward_vs.root(), obs_dim, settings.reward_hidden as i64, settings.reward_bound);
         let reward_opt = Optimizer::new(&reward_vs, OptimConfig::adam(settings.reward_lr).with_weight_decay(settings.reward_weight_decay));
         let critic_vs = nn::VarStore::new(device);
         // The Wasserstein critic is unclamped; discriminator logits are clamped to ±10.

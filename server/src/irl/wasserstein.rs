@@ -1,4 +1,4 @@
-//! The ST-IRL Wasserstein critic (paper eq. 7, ALGORITHMS.md §4.1).
+//! The ST-IRL Wasserstein critic (paper eq. 7, docs/algorithms.md §4.1).
 //!
 //! The critic maximises the Kantorovich–Rubinstein dual, so it minimises
 //! `L_c = mean_agent c(s) - mean_expert c(s)`, and `W_est = -L_c` estimates

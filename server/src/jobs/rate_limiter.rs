@@ -1,5 +1,5 @@
 //! Holds the update-to-data ratio within a tolerance, whatever the number of
-//! workers (the idea of Reverb's `SampleToInsertRatio`, ALGORITHMS.md §2).
+//! workers (the idea of Reverb's `SampleToInsertRatio`, docs/algorithms.md §2).
 //!
 //! Counted in env steps after `learning_starts`: the learner may run while
 //! `updates < ratio · steps`, and the server grants a worker another batch only

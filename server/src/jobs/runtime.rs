@@ -76,6 +76,8 @@ pub struct EvalOutcome {
     pub returns: Vec<f64>,
     pub lengths: Vec<u32>,
     pub successes: Vec<bool>,
+    /// Per episode, whether the goal was reached at any step (empty when the env does not say).
+    pub reached: Vec<bool>,
 }
 
 /// Messages into a learner thread.

@@ -43,7 +43,7 @@ pub enum Algorithm {
     StIrl,
     MaxEntIrl,
     FIrl,
-    /// Replay-based adversarial baselines (ALGORITHMS.md §5): no outer loop.
+    /// Replay-based adversarial baselines (docs/algorithms.md §5): no outer loop.
     FMaxRkl,
     Gail,
 }
@@ -68,7 +68,7 @@ pub enum RewardSource {
     Critic,
 }
 
-/// The IRL loop (ALGORITHMS.md §4), with f-IRL's defaults.
+/// The IRL loop (docs/algorithms.md §4), with f-IRL's defaults.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct IrlSettings {
     pub algorithm: Algorithm,
@@ -92,6 +92,8 @@ pub struct IrlSettings {
     pub reward_source: RewardSource,
     pub critic: CriticSettings,
     pub reward_hidden: u32,
+    /// How `r_θ` is kept within ±10 (docs/algorithms.md, "The reward bound").
+    pub reward_bound: crate::irl::nets::RewardBound,
     /// f-max-rkl and gail only.
     pub reward_scale: f64,
     /// Feed the reward and the critic or discriminator `(s - mean) / std` with the
@@ -121,7 +123,7 @@ pub struct CollectSettings {
     pub random: bool,
 }
 
-/// SAC settings; the SB3 / rl-zoo defaults (ALGORITHMS.md §2).
+/// SAC settings; the SB3 / rl-zoo defaults (docs/algorithms.md §2).
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct SacSettings {
     pub hidden: Vec<u32>,
@@ -240,6 +242,9 @@ pub fn resolve(spec: &JobSpec, datasets: Option<DatasetLookup>) -> Result<Resolv
     if kind != JobKind::Irl && reward.hidden.is_some() {
         return Err(bad("reward.hidden", "only applies to irl jobs (a transfer job takes the width from its checkpoint)"));
     }
+    if kind != JobKind::Irl && reward.bound.is_some() {
+        return Err(bad("reward.bound", "only applies to irl jobs (a transfer job takes the bound from its checkpoint)"));
+    }
     let reward_checkpoint = match (kind, reward.checkpoint) {
         (JobKind::Rl, Some(c)) if c.trim().is_empty() => return Err(bad("reward.checkpoint", "empty: name an irl job id, optionally with /<checkpoint folder>")),
         (JobKind::Rl, c) => c,
@@ -351,7 +356,7 @@ fn resolve_irl(spec: &JobSpec, datasets: Option<DatasetLookup>) -> Result<IrlDra
         Some("critic") if algorithm == Algorithm::StIrl => RewardSource::Critic,
         Some(other) => return Err(bad("irl.reward_source", format!("`{other}` is not valid here; expected reward (or critic with st-irl)"))),
     };
-    // Per-algorithm critic defaults (ALGORITHMS.md §4.1, §4.3, §5).
+    // Per-algorithm critic defaults (docs/algorithms.md §4.1, §4.3, §5).
     let wgan = algorithm == Algorithm::StIrl && constraint == Constraint::WeightClip;
     let adversarial = algorithm.is_adversarial();
     let (opt, lr, wd) = match (wgan, adversarial) {
@@ -411,12 +416,25 @@ fn resolve_irl(spec: &JobSpec, datasets: Option<DatasetLookup>) -> Result<IrlDra
         reward_source,
         critic,
         reward_hidden: positive("reward.hidden", spec.reward.as_ref().and_then(|r| r.hidden).unwrap_or(64) as u64)? as u32,
+        reward_bound: resolve_bound(algorithm, spec.reward.as_ref().and_then(|r| r.bound.as_deref()))?,
         reward_scale: positive_real("irl.reward_scale", i.reward_scale.unwrap_or(if half_cheetah { 2.0 } else { 0.2 }))?,
         // §5 normalises the replay-based baselines' inputs (not HalfCheetah's); the
         // f-IRL loop (§4) does not, unless the spec asks.
         normalize_obs: i.normalize_obs.unwrap_or(adversarial && !half_cheetah),
     };
     Ok(IrlDraft { settings, horizon_from_dataset, sac_steps_set: i.sac_steps_per_iter.is_some() })
+}
+
+/// `reward.bound`, or the algorithm's default: tanh for ST-IRL, whose reward
+/// otherwise sat at the clamp with no gradient on PointMaze, and f-IRL's clamp
+/// for the baselines (docs/algorithms.md, "The reward bound").
+fn resolve_bound(algorithm: Algorithm, name: Option<&str>) -> Result<crate::irl::nets::RewardBound, SpecError> {
+    use crate::irl::nets::RewardBound;
+    match name {
+        None if algorithm == Algorithm::StIrl => Ok(RewardBound::Tanh),
+        None => Ok(RewardBound::Clamp),
+        Some(n) => RewardBound::parse(n).ok_or_else(|| bad("reward.bound", format!("unknown bound `{n}`; expected clamp or tanh"))),
+    }
 }
 
 fn resolve_collect(c: Option<&CollectSpec>) -> Result<CollectSettings, SpecError> {
@@ -438,7 +456,7 @@ fn resolve_collect(c: Option<&CollectSpec>) -> Result<CollectSettings, SpecError
     })
 }
 
-/// SB3 defaults for forward RL; f-IRL's inside IRL jobs (ALGORITHMS.md §2), with
+/// SB3 defaults for forward RL; f-IRL's inside IRL jobs (docs/algorithms.md §2), with
 /// the adversarial baselines' schedule (§5): 5 000 steps first, then 100 updates at
 /// batch 256 per 1 000 env steps.
 fn resolve_sac(s: &SacSpec, for_irl: bool, adversarial: bool) -> Result<SacSettings, SpecError> {
@@ -587,8 +605,8 @@ impl From<&ResolvedSpec> for JobSpec {
                 hidden: Some(i.critic.hidden),
             }),
             reward: match (irl, &s.reward_checkpoint) {
-                (Some(i), _) => Some(RewardSpec { hidden: Some(i.reward_hidden), checkpoint: None }),
-                (None, Some(c)) => Some(RewardSpec { hidden: None, checkpoint: Some(c.clone()) }),
+                (Some(i), _) => Some(RewardSpec { hidden: Some(i.reward_hidden), checkpoint: None, bound: Some(i.reward_bound.name().into()) }),
+                (None, Some(c)) => Some(RewardSpec { hidden: None, checkpoint: Some(c.clone()), bound: None }),
                 (None, None) => None,
             },
             collect: s.collect.as_ref().map(|c| CollectSpec {
@@ -662,6 +680,21 @@ mod tests {
         assert_eq!(s.sac.hidden, [256, 256]);
         assert_eq!((s.sac.lr, s.sac.batch_size, s.sac.buffer_size, s.sac.gamma, s.sac.tau), (3e-4, 256, 1_000_000, 0.99, 0.005));
         assert_eq!((s.sac.alpha, s.sac.initial_alpha, s.sac.learning_starts, s.sac.update_to_data), (None, 1.0, 10_000, 1.0));
+    }
+
+    #[test]
+    fn reward_bound_defaults_to_tanh_for_st_irl_and_clamp_otherwise() {
+        use crate::irl::nets::RewardBound;
+        let irl = |algo: &str, extra: &str| format!("kind = \"irl\"\nenv = \"Hopper-v5\"\ndataset = \"d\"\nhorizon = 1000\nalgorithm = \"{algo}\"\n{extra}");
+        let bound = |text: &str| resolve_offline(&spec(text)).map(|s| s.irl.unwrap().reward_bound);
+        assert_eq!(bound(&irl("st-irl", "")).unwrap(), RewardBound::Tanh);
+        assert_eq!(bound(&irl("f-irl", "")).unwrap(), RewardBound::Clamp);
+        assert_eq!(bound(&irl("st-irl", "[reward]\nbound = \"clamp\"")).unwrap(), RewardBound::Clamp);
+        assert_eq!(bound(&irl("gail", "[reward]\nbound = \"tanh\"")).unwrap(), RewardBound::Tanh);
+        let err = bound(&irl("st-irl", "[reward]\nbound = \"sigmoid\"")).unwrap_err();
+        assert_eq!(err.to_string(), "reward.bound: unknown bound `sigmoid`; expected clamp or tanh");
+        let transfer = resolve_offline(&spec("kind = \"rl\"\nenv = \"stirl/PointMazeIV-v0\"\n[reward]\ncheckpoint = \"j-1\"\nbound = \"tanh\""));
+        assert!(transfer.unwrap_err().to_string().starts_with("reward.bound: only applies to irl jobs"));
     }
 
     #[test]

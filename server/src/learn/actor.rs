@@ -1,4 +1,4 @@
-//! The SAC actor: a tanh-squashed diagonal Gaussian policy (ALGORITHMS.md §2).
+//! The SAC actor: a tanh-squashed diagonal Gaussian policy (docs/algorithms.md §2).
 //!
 //! Variable names follow PyTorch's `state_dict` (`fc1.weight`, …, `mu.bias`,
 //! `log_std.bias`) because the Python worker evaluates these exact tensors in numpy.

@@ -1,5 +1,5 @@
 //! The `collect` job: roll a policy checkpoint out on workers for N fixed-horizon
-//! episodes and write the demonstrations as a dataset (ALGORITHMS.md §10).
+//! episodes and write the demonstrations as a dataset (docs/algorithms.md §10).
 
 use crate::jobs::runtime::{lock, EnvInfo, EpisodeData, JobRuntime, LearnerMsg, Policy, RolloutKind, RolloutRequest};
 use crate::jobs::service::Service;

@@ -117,7 +117,7 @@ struct EvalOut {
     requested: Instant,
 }
 
-/// The IRL outer loop's state (ALGORITHMS.md §4).
+/// The IRL outer loop's state (docs/algorithms.md §4).
 struct IrlRun {
     trainer: IrlTrainer,
     iteration: u32,
@@ -529,6 +529,10 @@ impl<'a> Learner<'a> {
             self.log.scalar("eval/success_rate", step, rate).map_err(io)?;
             self.last_success_rate = Some(rate);
         }
+        if !e.reached.is_empty() {
+            let rate = e.reached.iter().filter(|&&s| s).count() as f64 / e.reached.len() as f64;
+            self.log.scalar("eval/reached_rate", step, rate).map_err(io)?;
+        }
         if let Some(settings) = &self.job.spec.irl {
             let expert = settings.expert_return;
             if expert.is_finite() && expert > 0.0 {
@@ -601,7 +605,7 @@ impl<'a> Learner<'a> {
         if let Some(irl) = &self.irl {
             files.push(("reward.safetensors".into(), to_safetensors(&irl.trainer.reward_state(), None).map_err(|e| e.to_string())?));
             files.push(("irl.safetensors".into(), to_safetensors(&irl.trainer.named_state(), None).map_err(|e| e.to_string())?));
-            manifest.files.push(("reward.safetensors".into(), "learned reward r_θ state_dict (fc1, fc2, fc3), clamped to ±10".into()));
+            manifest.files.push(("reward.safetensors".into(), "learned reward r_θ state_dict (fc1, fc2, fc3), bounded to ±10 as `reward.bound` says".into()));
             manifest.files.push(("irl.safetensors".into(), "reward, critic and their optimiser moments".into()));
             manifest.reward = self.job.spec.irl.as_ref().map(|s| RewardManifest {
                 algorithm: crate::jobs::spec::algorithm_name(s.algorithm).to_string(),
@@ -609,6 +613,7 @@ impl<'a> Learner<'a> {
                 dataset: s.dataset.clone(),
                 expert_trajs: s.expert_trajs,
                 iteration: irl.iteration,
+                bound: s.reward_bound,
                 obs_norm: irl.trainer.obs_norm(),
             });
         }

@@ -1,4 +1,4 @@
-//! The learner: SAC (ALGORITHMS.md §2) and everything it owns.
+//! The learner: SAC (docs/algorithms.md §2) and everything it owns.
 //!
 //! Every tensor lives on the job's learner thread ([`learner`]); async code only
 //! talks to it through channels.

@@ -1,4 +1,4 @@
-//! Soft Actor-Critic (Haarnoja et al., 2018), as pinned down in ALGORITHMS.md §2.
+//! Soft Actor-Critic (Haarnoja et al., 2018), as pinned down in docs/algorithms.md §2.
 //!
 //! One [`Sac::update`] is one gradient step of SB3's `SAC.train`:
 //! 1. entropy coefficient: `J(α) = -E[log α · (log π(ã|s) + H_target)]` (when automatic);

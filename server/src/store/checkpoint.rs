@@ -42,7 +42,7 @@ pub struct Manifest {
     pub files: Vec<(String, String)>,
 }
 
-/// The learned reward of an IRL checkpoint (ALGORITHMS.md §6): enough to load it
+/// The learned reward of an IRL checkpoint (docs/algorithms.md §6): enough to load it
 /// on its own for transfer, or in PyTorch.
 #[derive(Debug, Clone, Serialize, serde::Deserialize, PartialEq)]
 pub struct RewardManifest {
@@ -51,6 +51,9 @@ pub struct RewardManifest {
     pub dataset: String,
     pub expert_trajs: u32,
     pub iteration: u32,
+    /// How `r_θ`'s output is bounded; checkpoints written before the field were clamped.
+    #[serde(default)]
+    pub bound: crate::irl::nets::RewardBound,
     /// Present when the job normalised observations (`irl.normalize_obs`): `r_θ`
     /// scores `(s - mean) / std`, so every user of the reward must do the same.
     #[serde(default, skip_serializing_if = "Option::is_none")]

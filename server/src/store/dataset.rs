@@ -1,4 +1,4 @@
-//! Demonstration datasets (ALGORITHMS.md §10): one `.npz` per dataset, readable
+//! Demonstration datasets (docs/algorithms.md §10): one `.npz` per dataset, readable
 //! with plain numpy, plus a JSON sidecar with its metadata.
 //!
 //! Arrays: `obs (N, T+1, d)`, `acts (N, T, k)`, `rews (N, T)`, `terminated (N, T)`

@@ -183,6 +183,7 @@ def run_eval(
     returns = [0.0] * episodes
     lengths = [0] * episodes
     successes: list[bool | None] = [None] * episodes
+    reached: list[bool | None] = [None] * episodes
     slots: list[EnvSlot] = []
     try:
         info = None
@@ -221,6 +222,8 @@ def run_eval(
                 if term or trunc:
                     if "is_success" in step_info:
                         successes[k] = bool(np.asarray(step_info["is_success"]).item())
+                    if "reached" in step_info:
+                        reached[k] = bool(np.asarray(step_info["reached"]).item())
                     del running[i]
                     if next_episode < episodes:
                         start(i)
@@ -228,6 +231,7 @@ def run_eval(
         for slot in slots:
             slot.env.close()
     reported = episodes > 0 and all(s is not None for s in successes)
+    reached_reported = episodes > 0 and all(r is not None for r in reached)
     return worker_pb2.EvalResult(
         task_id=assign.task_id,
         job_id=assign.job_id,
@@ -235,6 +239,7 @@ def run_eval(
         returns=returns,
         lengths=lengths,
         successes=[bool(s) for s in successes] if reported else [],
+        reached=[bool(r) for r in reached] if reached_reported else [],
     )
 
 

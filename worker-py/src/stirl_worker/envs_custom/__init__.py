@@ -1,4 +1,4 @@
-"""stirl's own Gymnasium envs: the PointMaze family and the broken-leg Ants (ALGORITHMS.md §9).
+"""stirl's own Gymnasium envs: the PointMaze family and the broken-leg Ants (docs/algorithms.md §9).
 
 `register_envs()` adds them to `gymnasium.registry` under the `stirl/` namespace. It is called
 on `import stirl_worker`, so `gymnasium.make("stirl/PointMaze-v0")` works after that import (or,

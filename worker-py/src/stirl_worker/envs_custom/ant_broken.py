@@ -1,4 +1,4 @@
-"""Broken-leg Ant (ALGORITHMS.md §9.2): Gymnasium's Ant-v5 with some legs' actuators at gear 0.
+"""Broken-leg Ant (docs/algorithms.md §9.2): Gymnasium's Ant-v5 with some legs' actuators at gear 0.
 
 A broken leg's hip and ankle motors get gear 0 after the model is built, so they produce no
 torque and the leg is dead weight; everything else (model, observation with 105 dims by default,

@@ -1,4 +1,4 @@
-"""PointMaze geometry (ALGORITHMS.md §9.1), kept free of mujoco so plotting code can import it."""
+"""PointMaze geometry (docs/algorithms.md §9.1), kept free of mujoco so plotting code can import it."""
 
 from __future__ import annotations
 
@@ -7,8 +7,8 @@ from dataclasses import asdict, dataclass
 ARENA = (0.0, 0.0, 1.0, 1.0)  # (x0, y0, x1, y1): the unit square, walled on its border
 START = (0.5, 0.1)
 START_NOISE = 0.02  # uniform, per coordinate
-GOAL = (0.5, 0.9)
-GOAL_RADIUS = 0.05  # success: ending within this distance of the goal
+GOAL = (0.5, 0.8)  # 0.17 below the top wall, so resting against it is never a success
+GOAL_RADIUS = 0.1  # the drawn goal disc; success: ending inside it
 POINT_RADIUS = 0.03
 WALL_THICKNESS = 0.04
 

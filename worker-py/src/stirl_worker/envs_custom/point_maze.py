@@ -1,4 +1,4 @@
-"""PointMaze (ALGORITHMS.md §9.1): a damped point mass in the unit square with one inner wall.
+"""PointMaze (docs/algorithms.md §9.1): a damped point mass in the unit square with one inner wall.
 
 A real MuJoCo model, generated as MJCF from a `MazeLayout`: border walls and the inner wall are
 box geoms, the point is a sphere on two slide joints (x, y) with damping and no gravity, driven by
@@ -9,6 +9,9 @@ Dynamics per axis: m·v' = gear·u - damping·v, so full force gives a terminal 
 gear/damping = 0.45 per second with time constant m/damping = 0.2 s. One env step is
 FRAME_SKIP × TIMESTEP = 0.05 s, so full force crosses the arena (y 0.1 → 0.9) in about
 40 steps (40 measured; see tests/test_custom_envs.py).
+
+The goal is a disc of radius 0.1 at (0.5, 0.8) (docs/algorithms.md, "PointMaze"). Success is the
+point's centre inside it at the episode's last step; `reached` says it was inside at any step.
 """
 
 from __future__ import annotations
@@ -76,7 +79,9 @@ class PointMazeEnv(Env):
     """Observation (x, y, vx, vy); action a 2-D force in [-1, 1]²; reward -‖p-goal‖ - 0.001‖a‖².
 
     Never terminates; the registered ids truncate at 100 steps (TimeLimit). `info["is_success"]`
-    is True while the point is within `layout.goal_radius` of the goal, on reset and every step.
+    is True while the point is inside the goal disc (within `layout.goal_radius` of its centre),
+    on reset and every step, so its value at the last step is the episode's success.
+    `info["reached"]` is True from the first step inside the disc until the next reset.
     """
 
     metadata = {
@@ -104,6 +109,7 @@ class PointMazeEnv(Env):
         self.dt = TIMESTEP * FRAME_SKIP
         self._goal = np.asarray(layout.goal, dtype=np.float64)
         self._renderer = None
+        self._reached = False
         # Positions stay inside the unit square; each velocity component stays below the
         # terminal speed GEAR / DAMPING = 0.45 (contacts only slow the point down).
         self.observation_space = spaces.Box(
@@ -132,6 +138,12 @@ class PointMazeEnv(Env):
     def _distance(self) -> float:
         return float(np.linalg.norm(self.data.qpos[:2] - self._goal))
 
+    def _info(self) -> dict:
+        dist = self._distance()
+        inside = dist <= self.layout.goal_radius
+        self._reached = self._reached or inside
+        return {"is_success": inside, "reached": self._reached, "distance": dist}
+
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
         mujoco.mj_resetData(self.model, self.data)
@@ -140,16 +152,15 @@ class PointMazeEnv(Env):
         self.data.qpos[:2] = start
         self.data.qvel[:2] = 0.0
         mujoco.mj_forward(self.model, self.data)
-        dist = self._distance()
-        return self._obs(), {"is_success": dist <= self.layout.goal_radius, "distance": dist}
+        self._reached = False
+        return self._obs(), self._info()
 
     def step(self, action):
         a = np.clip(np.asarray(action, dtype=np.float64).reshape(2), -1.0, 1.0)
         self.data.ctrl[:] = a
         mujoco.mj_step(self.model, self.data, nstep=FRAME_SKIP)
-        dist = self._distance()
-        reward = -dist - CTRL_COST * float(a @ a)
-        info = {"is_success": dist <= self.layout.goal_radius, "distance": dist}
+        info = self._info()
+        reward = -info["distance"] - CTRL_COST * float(a @ a)
         return self._obs(), reward, False, False, info
 
     def render(self):

@@ -163,7 +163,7 @@ class JobServiceServicer:
         raise NotImplementedError('Method not implemented!')
 
     def DownloadDataset(self, request, context):
-        """Streams a dataset's `.npz` file (the arrays of ALGORITHMS.md §10) in chunks
+        """Streams a dataset's `.npz` file (the arrays of docs/algorithms.md §10) in chunks
         of at most 1 MiB, as DownloadArtifact does.
         """
         context.set_code(grpc.StatusCode.UNIMPLEMENTED)

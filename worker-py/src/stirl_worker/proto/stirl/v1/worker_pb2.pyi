@@ -193,20 +193,22 @@ class TransitionBatch(_message.Message):
     def __init__(self, task_id: _Optional[int] = ..., job_id: _Optional[str] = ..., policy_version: _Optional[int] = ..., seq: _Optional[int] = ..., n: _Optional[int] = ..., obs_dim: _Optional[int] = ..., act_dim: _Optional[int] = ..., obs: _Optional[bytes] = ..., actions: _Optional[bytes] = ..., rewards: _Optional[bytes] = ..., next_obs: _Optional[bytes] = ..., terminated: _Optional[bytes] = ..., episode_returns: _Optional[_Iterable[float]] = ..., episode_lengths: _Optional[_Iterable[int]] = ...) -> None: ...
 
 class EvalResult(_message.Message):
-    __slots__ = ("task_id", "job_id", "policy_version", "returns", "lengths", "successes")
+    __slots__ = ("task_id", "job_id", "policy_version", "returns", "lengths", "successes", "reached")
     TASK_ID_FIELD_NUMBER: _ClassVar[int]
     JOB_ID_FIELD_NUMBER: _ClassVar[int]
     POLICY_VERSION_FIELD_NUMBER: _ClassVar[int]
     RETURNS_FIELD_NUMBER: _ClassVar[int]
     LENGTHS_FIELD_NUMBER: _ClassVar[int]
     SUCCESSES_FIELD_NUMBER: _ClassVar[int]
+    REACHED_FIELD_NUMBER: _ClassVar[int]
     task_id: int
     job_id: str
     policy_version: int
     returns: _containers.RepeatedScalarFieldContainer[float]
     lengths: _containers.RepeatedScalarFieldContainer[int]
     successes: _containers.RepeatedScalarFieldContainer[bool]
-    def __init__(self, task_id: _Optional[int] = ..., job_id: _Optional[str] = ..., policy_version: _Optional[int] = ..., returns: _Optional[_Iterable[float]] = ..., lengths: _Optional[_Iterable[int]] = ..., successes: _Optional[_Iterable[bool]] = ...) -> None: ...
+    reached: _containers.RepeatedScalarFieldContainer[bool]
+    def __init__(self, task_id: _Optional[int] = ..., job_id: _Optional[str] = ..., policy_version: _Optional[int] = ..., returns: _Optional[_Iterable[float]] = ..., lengths: _Optional[_Iterable[int]] = ..., successes: _Optional[_Iterable[bool]] = ..., reached: _Optional[_Iterable[bool]] = ...) -> None: ...
 
 class Trajectory(_message.Message):
     __slots__ = ("task_id", "job_id", "policy_version", "episode", "obs_dim", "act_dim", "steps", "obs", "actions", "rewards", "terminated", "length", "episode_return", "success")
