@@ -121,7 +121,7 @@ def test_collect_then_every_irl_algorithm_runs(server, start_worker, tmp_path):
     for edit, message in [
         (("expert_trajs = 1", "expert_trajs = 5"), f"expert_trajs: 5 is more than the 1 trajectories in dataset `{dataset_id}`"),
         (('algorithm = "st-irl"', 'algorithm = "dqn-irl"'), "algorithm: unknown algorithm `dqn-irl`; expected one of: st-irl, maxent-irl, f-irl, f-max-rkl, gail"),
-        (("clip = 0.2", "clip = 0.0"), "critic.clip: must be a positive number, got 0"),
+        (("clip = 0.5", "clip = 0.0"), "critic.clip: must be a positive number, got 0"),
         ((f'dataset = "{dataset_id}"', 'dataset = "d-missing"'), "dataset: no dataset `d-missing`"),
     ]:
         assert edit[0] in base, f"the example no longer has `{edit[0]}` to break"

@@ -66,7 +66,7 @@ def plot(server, tmp_path, target: str, *args: str, episodes: int = 3):
     assert collect, out.stdout
     dataset = server.jobs.GetDataset(jobs_pb2.GetDatasetRequest(id=collect.group(2)))
     assert dataset.episodes == episodes and dataset.horizon == 100, dataset
-    reached = re.search(r"success   (\d+)/(\d+) end within 0.05 of the goal", out.stdout)
+    reached = re.search(r"success   (\d+)/(\d+) end inside the goal disc \(radius 0.1\)", out.stdout)
     assert reached and int(reached.group(2)) == episodes, out.stdout
     # The success count drawn is the env's own (`info["is_success"]` at the last step).
     assert dataset.HasField("success_rate") and math.isclose(int(reached.group(1)) / episodes, dataset.success_rate), (out.stdout, dataset)

@@ -4,15 +4,15 @@
 
 use crate::{download_artifact, Client};
 use anyhow::Context;
-use stirl_server::irl::nets::{RewardBound, RewardNet};
+use stirl_server::irl::nets::{RewardNet, RewardShape};
 use stirl_server::irl::obs_norm::{maybe_apply, ObsNorm};
 use stirl_server::store::checkpoint::{Manifest, RewardManifest};
 use tch::{nn, Device, Tensor};
 
 /// Loads `reward.safetensors` into the reward network of docs/algorithms.md §6.
-pub fn load_reward(bytes: &[u8], obs_dim: i64, hidden: i64, bound: RewardBound) -> anyhow::Result<(nn::VarStore, RewardNet)> {
+pub fn load_reward(bytes: &[u8], obs_dim: i64, shape: &RewardShape) -> anyhow::Result<(nn::VarStore, RewardNet)> {
     let vs = nn::VarStore::new(Device::Cpu);
-    let net = RewardNet::new(&vs.root(), obs_dim, hidden, bound);
+    let net = RewardNet::new(&vs.root(), obs_dim, shape);
     let tensors = stirl_server::learn::weights::from_safetensors(bytes).context("reward.safetensors")?;
     let vars = vs.variables();
     if let Some(extra) = tensors.keys().find(|k| !vars.contains_key(*k)) {
@@ -20,7 +20,7 @@ pub fn load_reward(bytes: &[u8], obs_dim: i64, hidden: i64, bound: RewardBound) 
     }
     for (name, var) in vars {
         let t = tensors.get(&name).with_context(|| format!("reward.safetensors has no `{name}`"))?;
-        anyhow::ensure!(t.size() == var.size(), "reward.safetensors: `{name}` is {:?}, expected {:?} (obs_dim {obs_dim}, hidden {hidden})", t.size(), var.size());
+        anyhow::ensure!(t.size() == var.size(), "reward.safetensors: `{name}` is {:?}, expected {:?} (obs_dim {obs_dim}, hidden {})", t.size(), var.size(), shape.hidden);
         let mut var = var;
         tch::no_grad(|| var.copy_(t));
     }
@@ -61,7 +61,7 @@ pub async fn fetch(client: &mut Client, job_id: &str, checkpoint: &str) -> anyho
     let manifest: Manifest = serde_json::from_slice(&download_artifact(client, job_id, &format!("checkpoints/{checkpoint}/manifest.json")).await?).context("manifest.json")?;
     let reward = manifest.reward.clone().with_context(|| format!("checkpoint {checkpoint} has no reward section in its manifest"))?;
     let bytes = download_artifact(client, job_id, &format!("checkpoints/{checkpoint}/reward.safetensors")).await?;
-    let (vs, net) = load_reward(&bytes, manifest.obs_dim as i64, reward.hidden as i64, reward.bound)?;
+    let (vs, net) = load_reward(&bytes, manifest.obs_dim as i64, &reward.shape())?;
     let norm = ObsNorm::for_reward(&reward, manifest.obs_dim, Device::Cpu).map_err(|e| anyhow::anyhow!("checkpoint {checkpoint}: {e}"))?;
     Ok(LearnedReward { manifest, reward, vs, net, norm })
 }
@@ -69,14 +69,16 @@ pub async fn fetch(client: &mut Client, job_id: &str, checkpoint: &str) -> anyho
 #[cfg(test)]
 mod tests {
     use super::*;
+    use stirl_server::irl::nets::RewardBound;
 
     #[test]
     fn a_saved_reward_net_loads_and_scores_like_the_original() {
         let vs = nn::VarStore::new(Device::Cpu);
-        let net = RewardNet::new(&vs.root(), 3, 8, RewardBound::Tanh);
+        let shape = |hidden| RewardShape { hidden, bound: RewardBound::Tanh, inputs: None };
+        let net = RewardNet::new(&vs.root(), 3, &shape(8));
         let named: Vec<(String, Tensor)> = vs.variables().into_iter().collect();
         let bytes = stirl_server::learn::weights::to_safetensors(&named, None).unwrap();
-        let (_vs2, loaded) = load_reward(&bytes, 3, 8, RewardBound::Tanh).unwrap();
+        let (_vs2, loaded) = load_reward(&bytes, 3, &shape(8)).unwrap();
         let states = [0.1f32, -0.2, 0.3, 1.0, 2.0, -3.0];
         let want: Vec<f64> = Vec::<f32>::try_from(&tch::no_grad(|| net.forward(&Tensor::from_slice(&states).view([2, 3])))).unwrap().into_iter().map(f64::from).collect();
         assert_eq!(score(&loaded, None, &states, 3).unwrap(), want);
@@ -87,7 +89,7 @@ mod tests {
         let want: Vec<f64> = Vec::<f32>::try_from(&tch::no_grad(|| net.forward(&Tensor::from_slice(&by_hand).view([2, 3])))).unwrap().into_iter().map(f64::from).collect();
         let got = score(&loaded, Some(&norm), &states, 3).unwrap();
         assert!(got.iter().zip(&want).all(|(g, w)| (g - w).abs() < 1e-6), "{got:?} vs {want:?}");
-        let err = load_reward(&bytes, 3, 16, RewardBound::Tanh).err().unwrap().to_string();
+        let err = load_reward(&bytes, 3, &shape(16)).err().unwrap().to_string();
         assert!(err.contains("expected [16, 3]") || err.contains("expected [16, 16]") || err.contains("expected [1, 16]") || err.contains("expected [16]"), "{err}");
     }
 }

@@ -38,7 +38,7 @@ pub fn plan(base: &JobSpec, reward: &str, env: &str) -> anyhow::Result<EnvJobs> 
     let true_reward = JobSpec { env: env.to_string(), reward: None, name: Some(format!("true-reward-{short}")), ..base.clone() };
     let transfer = JobSpec {
         name: Some(format!("transfer-{short}")),
-        reward: Some(RewardSpec { hidden: None, checkpoint: Some(reward.to_string()), bound: None }),
+        reward: Some(RewardSpec { checkpoint: Some(reward.to_string()), ..Default::default() }),
         ..true_reward.clone()
     };
     let episodes = base.eval.as_ref().and_then(|e| e.episodes).unwrap_or(10);

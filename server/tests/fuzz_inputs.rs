@@ -139,6 +139,7 @@ mod spec_fuzz {
         ("reward", "hidden", Ty::U32),
         ("reward", "checkpoint", Ty::Text),
         ("reward", "bound", Ty::Bound),
+        ("reward", "inputs", Ty::Hidden),
         ("collect", "job", Ty::Text),
         ("collect", "checkpoint", Ty::Text),
         ("collect", "episodes", Ty::U32),

@@ -1,7 +1,7 @@
 //! A learned reward checkpoint used frozen by a transfer job (docs/algorithms.md §9):
 //! finding it, checking it fits the target env, and scoring states with it.
 
-use crate::irl::nets::{RewardBound, RewardNet};
+use crate::irl::nets::{RewardNet, RewardShape};
 use crate::irl::obs_norm::{maybe_apply, ObsNorm};
 use crate::jobs::service::Service;
 use crate::store::checkpoint::{Manifest, RewardManifest};
@@ -77,12 +77,15 @@ impl FrozenReward {
     pub fn load(ckpt: &RewardCheckpoint, device: Device) -> Result<Self, String> {
         let obs_dim = ckpt.manifest.obs_dim;
         let norm = ObsNorm::for_reward(&ckpt.reward, obs_dim, device).map_err(|e| format!("{}: {e}", ckpt.dir.join("manifest.json").display()))?;
-        Ok(Self { norm, ..Self::from_file(&ckpt.dir.join(REWARD_FILE), obs_dim as i64, ckpt.reward.hidden as i64, ckpt.reward.bound, device)? })
+        if let Some(bad) = ckpt.reward.inputs.iter().flatten().find(|&&k| k >= obs_dim) {
+            return Err(format!("{}: reward input {bad} is past the {obs_dim}-wide observation", ckpt.dir.join("manifest.json").display()));
+        }
+        Ok(Self { norm, ..Self::from_file(&ckpt.dir.join(REWARD_FILE), obs_dim as i64, &ckpt.reward.shape(), device)? })
     }
 
-    fn from_file(path: &Path, obs_dim: i64, hidden: i64, bound: RewardBound, device: Device) -> Result<Self, String> {
+    fn from_file(path: &Path, obs_dim: i64, shape: &RewardShape, device: Device) -> Result<Self, String> {
         let mut vs = nn::VarStore::new(device);
-        let net = RewardNet::new(&vs.root(), obs_dim, hidden, bound);
+        let net = RewardNet::new(&vs.root(), obs_dim, shape);
         vs.load(path).map_err(|e| format!("cannot load the reward {}: {e}", path.display()))?;
         vs.freeze();
         Ok(Self { _vs: vs, net, norm: None })
@@ -97,6 +100,7 @@ impl FrozenReward {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::irl::nets::RewardBound;
     use crate::learn::weights::to_safetensors;
 
     #[test]
@@ -113,16 +117,17 @@ mod tests {
     #[test]
     fn a_loaded_reward_scores_like_the_network_it_was_saved_from() {
         let vs = nn::VarStore::new(Device::Cpu);
-        let net = RewardNet::new(&vs.root(), 3, 8, RewardBound::Clamp);
+        let shape = RewardShape { hidden: 8, bound: RewardBound::Clamp, inputs: None };
+        let net = RewardNet::new(&vs.root(), 3, &shape);
         let dir = tempfile::tempdir().unwrap();
         let path = dir.path().join(REWARD_FILE);
         let named: Vec<(String, Tensor)> = vs.variables().into_iter().collect();
         std::fs::write(&path, to_safetensors(&named, None).unwrap()).unwrap();
-        let frozen = FrozenReward::from_file(&path, 3, 8, RewardBound::Clamp, Device::Cpu).unwrap();
+        let frozen = FrozenReward::from_file(&path, 3, &shape, Device::Cpu).unwrap();
         let obs = Tensor::from_slice(&[0.1f32, -0.2, 0.3, 1.0, 2.0, -3.0]).view([2, 3]);
         let want = tch::no_grad(|| net.forward(&obs));
         assert!(frozen.score(&obs).allclose(&want, 0.0, 0.0, false));
-        assert!(FrozenReward::from_file(&path, 4, 8, RewardBound::Clamp, Device::Cpu).is_err(), "a wrong width must not load");
+        assert!(FrozenReward::from_file(&path, 4, &shape, Device::Cpu).is_err(), "a wrong width must not load");
     }
 
     /// A reward learned on normalised states scores `r_θ((s - mean) / std)`, with
@@ -131,12 +136,12 @@ mod tests {
     fn a_normalised_reward_scores_the_states_it_was_learned_on() {
         use crate::store::checkpoint::ObsNormStats;
         let vs = nn::VarStore::new(Device::Cpu);
-        let net = RewardNet::new(&vs.root(), 2, 8, RewardBound::Tanh);
+        let net = RewardNet::new(&vs.root(), 2, &RewardShape { hidden: 8, bound: RewardBound::Tanh, inputs: None });
         let dir = tempfile::tempdir().unwrap();
         let named: Vec<(String, Tensor)> = vs.variables().into_iter().collect();
         std::fs::write(dir.path().join(REWARD_FILE), to_safetensors(&named, None).unwrap()).unwrap();
         let stats = ObsNormStats { mean: vec![1.0, -2.0], std: vec![0.5, 4.0] };
-        let reward = RewardManifest { algorithm: "st-irl".into(), hidden: 8, dataset: "d-1".into(), expert_trajs: 1, iteration: 3, bound: RewardBound::Tanh, obs_norm: Some(stats) };
+        let reward = RewardManifest { algorithm: "st-irl".into(), hidden: 8, dataset: "d-1".into(), expert_trajs: 1, iteration: 3, bound: RewardBound::Tanh, inputs: None, obs_norm: Some(stats) };
         let manifest = Manifest {
             job_id: "j-1".into(), env: "stirl/PointMaze-v0".into(), obs_dim: 2, act_dim: 2, hidden: vec![8], env_steps: 1, updates: 0,
             policy_version: 0, alpha: 0.2, eval_return: None, reward: Some(reward.clone()), files: vec![],

@@ -43,28 +43,47 @@ impl RewardBound {
     }
 }
 
+/// The shape of `r_θ` beyond the observation width: what a checkpoint's
+/// manifest records so that the reward can be rebuilt on its own.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RewardShape {
+    pub hidden: i64,
+    pub bound: RewardBound,
+    /// The observation coordinates `r_θ` reads (`reward.inputs`); `None`: all of them.
+    pub inputs: Option<Vec<u32>>,
+}
+
 /// `r_θ(s)`: `Linear(d,h)` (no activation), `Linear(h,h)` + ReLU, `Linear(h,1)`,
-/// bounded to ±10 by `bound`. `h` is 64, or 128 for Ant.
+/// bounded to ±10 by `bound`. `h` is 64, or 128 for Ant. With `inputs`, `d` is
+/// their count and the net reads only those coordinates of the observation.
 pub struct RewardNet {
     fc1: nn::Linear,
     fc2: nn::Linear,
     fc3: nn::Linear,
     bound: RewardBound,
+    inputs: Option<Tensor>,
 }
 
 impl RewardNet {
-    pub fn new(root: &nn::Path, obs_dim: i64, hidden: i64, bound: RewardBound) -> Self {
+    pub fn new(root: &nn::Path, obs_dim: i64, shape: &RewardShape) -> Self {
+        let width = shape.inputs.as_ref().map_or(obs_dim, |i| i.len() as i64);
+        let inputs = shape.inputs.as_ref().map(|i| Tensor::from_slice(&i.iter().map(|&k| k as i64).collect::<Vec<_>>()).to_device(root.device()));
         Self {
-            fc1: linear(root / "fc1", obs_dim, hidden),
-            fc2: linear(root / "fc2", hidden, hidden),
-            fc3: linear(root / "fc3", hidden, 1),
-            bound,
+            fc1: linear(root / "fc1", width, shape.hidden),
+            fc2: linear(root / "fc2", shape.hidden, shape.hidden),
+            fc3: linear(root / "fc3", shape.hidden, 1),
+            bound: shape.bound,
+            inputs,
         }
     }
 
     /// Rewards of `[.., d]` states, shape `[..]`.
     pub fn forward(&self, obs: &Tensor) -> Tensor {
-        self.bound.apply(&obs.apply(&self.fc1).apply(&self.fc2).relu().apply(&self.fc3).squeeze_dim(-1))
+        let x = match &self.inputs {
+            Some(i) => obs.index_select(-1, i),
+            None => obs.shallow_clone(),
+        };
+        self.bound.apply(&x.apply(&self.fc1).apply(&self.fc2).relu().apply(&self.fc3).squeeze_dim(-1))
     }
 }
 
@@ -132,7 +151,7 @@ mod tests {
     #[test]
     fn reward_net_matches_a_hand_computed_value() {
         let vs = nn::VarStore::new(Device::Cpu);
-        let r = RewardNet::new(&vs.root(), 2, 2, RewardBound::Clamp);
+        let r = RewardNet::new(&vs.root(), 2, &RewardShape { hidden: 2, bound: RewardBound::Clamp, inputs: None });
         // fc1: identity, fc2: [[1, -1], [0, 2]] + b (0, -1), fc3: (1, 1) + 0.5.
         set(&vs, "fc1.weight", &[1.0, 0.0, 0.0, 1.0], &[2, 2]);
         set(&vs, "fc1.bias", &[0.0, 0.0], &[2]);
@@ -143,6 +162,23 @@ mod tests {
         // s = (3, 1): h2 = relu((3-1, 2-1)) = (2, 1); r = 2 + 1 + 0.5 = 3.5. s = (100, 0): clamps to 10.
         let out = r.forward(&Tensor::from_slice(&[3.0f32, 1.0, 100.0, 0.0]).view([2, 2]));
         assert_eq!(Vec::<f32>::try_from(&out).unwrap(), [3.5, 10.0]);
+    }
+
+    #[test]
+    fn a_reward_on_some_inputs_reads_only_those_coordinates() {
+        let vs = nn::VarStore::new(Device::Cpu);
+        let r = RewardNet::new(&vs.root(), 4, &RewardShape { hidden: 2, bound: RewardBound::Clamp, inputs: Some(vec![0, 2]) });
+        assert_eq!(vs.variables()["fc1.weight"].size(), [2, 2]);
+        // fc1 = identity, fc2 = identity, fc3 = (1, 1): r = relu(s_0) + relu(s_2).
+        set(&vs, "fc1.weight", &[1.0, 0.0, 0.0, 1.0], &[2, 2]);
+        set(&vs, "fc1.bias", &[0.0, 0.0], &[2]);
+        set(&vs, "fc2.weight", &[1.0, 0.0, 0.0, 1.0], &[2, 2]);
+        set(&vs, "fc2.bias", &[0.0, 0.0], &[2]);
+        set(&vs, "fc3.weight", &[1.0, 1.0], &[1, 2]);
+        set(&vs, "fc3.bias", &[0.0], &[1]);
+        // s_1 and s_3 are ignored: (1, 50, 2, -50) and (1, -7, 2, 9) both score 1 + 2.
+        let out = r.forward(&Tensor::from_slice(&[1.0f32, 50.0, 2.0, -50.0, 1.0, -7.0, 2.0, 9.0]).view([2, 4]));
+        assert_eq!(Vec::<f32>::try_from(&out).unwrap(), [3.0, 3.0]);
     }
 
     #[test]

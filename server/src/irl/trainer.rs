@@ -67,7 +67,7 @@ impl IrlTrainer {
     pub fn new(settings: IrlSettings, expert: Tensor, device: Device) -> Self {
         let obs_dim = expert.size()[2];
         let reward_vs = nn::VarStore::new(device);
-        let reward = RewardNet::new(&reward_vs.root(), obs_dim, settings.reward_hidden as i64, settings.reward_bound);
+        let reward = RewardNet::new(&reward_vs.root(), obs_dim, &settings.reward_shape());
         let reward_opt = Optimizer::new(&reward_vs, OptimConfig::adam(settings.reward_lr).with_weight_decay(settings.reward_weight_decay));
         let critic_vs = nn::VarStore::new(device);
         // The Wasserstein critic is unclamped; discriminator logits are clamped to ±10.

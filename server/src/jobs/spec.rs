@@ -94,11 +94,20 @@ pub struct IrlSettings {
     pub reward_hidden: u32,
     /// How `r_θ` is kept within ±10 (docs/algorithms.md, "The reward bound").
     pub reward_bound: crate::irl::nets::RewardBound,
+    /// The observation coordinates `r_θ` reads (`reward.inputs`); `None`: all.
+    pub reward_inputs: Option<Vec<u32>>,
     /// f-max-rkl and gail only.
     pub reward_scale: f64,
     /// Feed the reward and the critic or discriminator `(s - mean) / std` with the
     /// expert's statistics.
     pub normalize_obs: bool,
+}
+
+impl IrlSettings {
+    /// The learned reward's shape, as its checkpoints record it.
+    pub fn reward_shape(&self) -> crate::irl::nets::RewardShape {
+        crate::irl::nets::RewardShape { hidden: self.reward_hidden as i64, bound: self.reward_bound, inputs: self.reward_inputs.clone() }
+    }
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize)]
@@ -245,6 +254,9 @@ pub fn resolve(spec: &JobSpec, datasets: Option<DatasetLookup>) -> Result<Resolv
     if kind != JobKind::Irl && reward.bound.is_some() {
         return Err(bad("reward.bound", "only applies to irl jobs (a transfer job takes the bound from its checkpoint)"));
     }
+    if kind != JobKind::Irl && !reward.inputs.is_empty() {
+        return Err(bad("reward.inputs", "only applies to irl jobs (a transfer job takes the inputs from its checkpoint)"));
+    }
     let reward_checkpoint = match (kind, reward.checkpoint) {
         (JobKind::Rl, Some(c)) if c.trim().is_empty() => return Err(bad("reward.checkpoint", "empty: name an irl job id, optionally with /<checkpoint folder>")),
         (JobKind::Rl, c) => c,
@@ -320,8 +332,8 @@ fn resolve_irl(spec: &JobSpec, datasets: Option<DatasetLookup>) -> Result<IrlDra
     };
     let dataset = spec.dataset.clone().ok_or_else(|| bad("dataset", "missing: name an expert dataset id (see `stirl datasets list`)"))?;
     let expert_trajs = positive("expert_trajs", spec.expert_trajs.unwrap_or(1) as u64)? as u32;
-    let (expert_return, horizon_from_dataset) = match datasets {
-        None => (f64::NAN, spec.horizon.unwrap_or(1)),
+    let (expert_return, horizon_from_dataset, obs_dim) = match datasets {
+        None => (f64::NAN, spec.horizon.unwrap_or(1), None),
         Some(lookup) => {
             let meta = lookup(&dataset).ok_or_else(|| bad("dataset", format!("no dataset `{dataset}` (see `stirl datasets list`)")))?;
             if meta.env != spec.env {
@@ -335,7 +347,7 @@ fn resolve_irl(spec: &JobSpec, datasets: Option<DatasetLookup>) -> Result<IrlDra
             }
             let used = &meta.returns[..(expert_trajs as usize).min(meta.returns.len())];
             let mean = if used.is_empty() { f64::NAN } else { used.iter().sum::<f64>() / used.len() as f64 };
-            (mean, meta.horizon)
+            (mean, meta.horizon, Some(meta.obs_dim))
         }
     };
     let constraint = match i.constraint.as_deref() {
@@ -417,12 +429,32 @@ fn resolve_irl(spec: &JobSpec, datasets: Option<DatasetLookup>) -> Result<IrlDra
         critic,
         reward_hidden: positive("reward.hidden", spec.reward.as_ref().and_then(|r| r.hidden).unwrap_or(64) as u64)? as u32,
         reward_bound: resolve_bound(algorithm, spec.reward.as_ref().and_then(|r| r.bound.as_deref()))?,
+        reward_inputs: resolve_inputs(spec.reward.as_ref().map_or(&[][..], |r| &r.inputs), obs_dim)?,
         reward_scale: positive_real("irl.reward_scale", i.reward_scale.unwrap_or(if half_cheetah { 2.0 } else { 0.2 }))?,
         // §5 normalises the replay-based baselines' inputs (not HalfCheetah's); the
         // f-IRL loop (§4) does not, unless the spec asks.
         normalize_obs: i.normalize_obs.unwrap_or(adversarial && !half_cheetah),
     };
     Ok(IrlDraft { settings, horizon_from_dataset, sac_steps_set: i.sac_steps_per_iter.is_some() })
+}
+
+/// `reward.inputs`: distinct observation coordinates, within the dataset's width
+/// when it is known (offline validation does not know it; the learner checks
+/// again when it starts). Empty means every coordinate.
+fn resolve_inputs(inputs: &[u32], obs_dim: Option<u32>) -> Result<Option<Vec<u32>>, SpecError> {
+    if inputs.is_empty() {
+        return Ok(None);
+    }
+    let mut seen = std::collections::BTreeSet::new();
+    for &k in inputs {
+        if !seen.insert(k) {
+            return Err(bad("reward.inputs", format!("coordinate {k} is listed twice")));
+        }
+        if let Some(d) = obs_dim.filter(|&d| k >= d) {
+            return Err(bad("reward.inputs", format!("coordinate {k} is past the dataset's {d}-wide observations (0 to {})", d - 1)));
+        }
+    }
+    Ok(Some(inputs.to_vec()))
 }
 
 /// `reward.bound`, or the algorithm's default: tanh for ST-IRL, whose reward
@@ -605,8 +637,8 @@ impl From<&ResolvedSpec> for JobSpec {
                 hidden: Some(i.critic.hidden),
             }),
             reward: match (irl, &s.reward_checkpoint) {
-                (Some(i), _) => Some(RewardSpec { hidden: Some(i.reward_hidden), checkpoint: None, bound: Some(i.reward_bound.name().into()) }),
-                (None, Some(c)) => Some(RewardSpec { hidden: None, checkpoint: Some(c.clone()), bound: None }),
+                (Some(i), _) => Some(RewardSpec { hidden: Some(i.reward_hidden), checkpoint: None, bound: Some(i.reward_bound.name().into()), inputs: i.reward_inputs.clone().unwrap_or_default() }),
+                (None, Some(c)) => Some(RewardSpec { checkpoint: Some(c.clone()), ..Default::default() }),
                 (None, None) => None,
             },
             collect: s.collect.as_ref().map(|c| CollectSpec {
@@ -695,6 +727,20 @@ mod tests {
         assert_eq!(err.to_string(), "reward.bound: unknown bound `sigmoid`; expected clamp or tanh");
         let transfer = resolve_offline(&spec("kind = \"rl\"\nenv = \"stirl/PointMazeIV-v0\"\n[reward]\ncheckpoint = \"j-1\"\nbound = \"tanh\""));
         assert!(transfer.unwrap_err().to_string().starts_with("reward.bound: only applies to irl jobs"));
+    }
+
+    #[test]
+    fn reward_inputs_are_distinct_coordinates_within_the_datasets_width() {
+        let irl = |extra: &str| spec(&format!("kind = \"irl\"\nenv = \"stirl/PointMaze-v0\"\ndataset = \"d-1\"\n[reward]\n{extra}"));
+        let meta = DatasetMeta { id: "d-1".into(), env: "stirl/PointMaze-v0".into(), horizon: 100, episodes: 1, obs_dim: 4, act_dim: 0, returns: vec![], mean_return: None, source: String::new(), seed: None, state_only: true, success_rate: None };
+        let lookup = |_: &str| Some(meta.clone());
+        let inputs = |text: &str| resolve(&irl(text), Some(&lookup)).map(|s| s.irl.unwrap().reward_inputs);
+        assert_eq!(inputs("").unwrap(), None);
+        assert_eq!(inputs("inputs = [0, 1]").unwrap(), Some(vec![0, 1]));
+        assert_eq!(inputs("inputs = [1, 1]").unwrap_err().to_string(), "reward.inputs: coordinate 1 is listed twice");
+        assert_eq!(inputs("inputs = [0, 4]").unwrap_err().to_string(), "reward.inputs: coordinate 4 is past the dataset's 4-wide observations (0 to 3)");
+        let transfer = resolve_offline(&spec("kind = \"rl\"\nenv = \"stirl/PointMazeIV-v0\"\n[reward]\ncheckpoint = \"j-1\"\ninputs = [0]"));
+        assert!(transfer.unwrap_err().to_string().starts_with("reward.inputs: only applies to irl jobs"));
     }
 
     #[test]

@@ -614,6 +614,7 @@ impl<'a> Learner<'a> {
                 expert_trajs: s.expert_trajs,
                 iteration: irl.iteration,
                 bound: s.reward_bound,
+                inputs: s.reward_inputs.clone(),
                 obs_norm: irl.trainer.obs_norm(),
             });
         }

@@ -54,10 +54,20 @@ pub struct RewardManifest {
     /// How `r_θ`'s output is bounded; checkpoints written before the field were clamped.
     #[serde(default)]
     pub bound: crate::irl::nets::RewardBound,
+    /// The observation coordinates `r_θ` reads (`reward.inputs`); absent: all of them.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub inputs: Option<Vec<u32>>,
     /// Present when the job normalised observations (`irl.normalize_obs`): `r_θ`
     /// scores `(s - mean) / std`, so every user of the reward must do the same.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub obs_norm: Option<ObsNormStats>,
+}
+
+impl RewardManifest {
+    /// What rebuilding `r_θ` needs besides the observation width.
+    pub fn shape(&self) -> crate::irl::nets::RewardShape {
+        crate::irl::nets::RewardShape { hidden: self.hidden as i64, bound: self.bound, inputs: self.inputs.clone() }
+    }
 }
 
 /// The expert's per-coordinate observation mean and std, `obs_dim` values each.

@@ -114,14 +114,16 @@ class CriticSpec(_message.Message):
     def __init__(self, optimizer: _Optional[str] = ..., lr: _Optional[float] = ..., weight_decay: _Optional[float] = ..., clip: _Optional[float] = ..., blocks: _Optional[int] = ..., hidden: _Optional[int] = ..., **kwargs) -> None: ...
 
 class RewardSpec(_message.Message):
-    __slots__ = ("hidden", "checkpoint", "bound")
+    __slots__ = ("hidden", "checkpoint", "bound", "inputs")
     HIDDEN_FIELD_NUMBER: _ClassVar[int]
     CHECKPOINT_FIELD_NUMBER: _ClassVar[int]
     BOUND_FIELD_NUMBER: _ClassVar[int]
+    INPUTS_FIELD_NUMBER: _ClassVar[int]
     hidden: int
     checkpoint: str
     bound: str
-    def __init__(self, hidden: _Optional[int] = ..., checkpoint: _Optional[str] = ..., bound: _Optional[str] = ...) -> None: ...
+    inputs: _containers.RepeatedScalarFieldContainer[int]
+    def __init__(self, hidden: _Optional[int] = ..., checkpoint: _Optional[str] = ..., bound: _Optional[str] = ..., inputs: _Optional[_Iterable[int]] = ...) -> None: ...
 
 class CollectSpec(_message.Message):
     __slots__ = ("job", "checkpoint", "episodes", "deterministic", "random")
