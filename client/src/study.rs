@@ -241,7 +241,7 @@ async fn learn_rewards(client: &mut Client, dataset: &str, opt: &Options<'_>) ->
     for spec in specs {
         ids.push(grpc(client.submit_job(SubmitJobRequest { spec: Some(spec) }).await)?.job.context("server returned no job")?.id);
     }
-    let mut done = transfer::wait_all(client, &ids).await?;
+    let mut done = transfer::wait_all(client, &ids, "ST-IRL").await?;
     let jobs: Vec<Job> = ids.iter().map(|id| done.remove(id).expect("wait_all returns every job")).collect();
     for (seed, job) in jobs.iter().enumerate() {
         let p = job.progress.unwrap_or_default();

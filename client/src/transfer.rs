@@ -90,8 +90,9 @@ pub async fn submit(client: &mut Client, plans: &[EnvJobs]) -> anyhow::Result<Ve
     Ok(ids)
 }
 
-/// Polls until every job has ended, with one progress bar over all their env steps.
-pub async fn wait_all(client: &mut Client, ids: &[String]) -> anyhow::Result<HashMap<String, Job>> {
+/// Polls until every job has ended, with one progress bar over all their env
+/// steps; without a terminal, a plain line starting with `label` every 10 s.
+pub async fn wait_all(client: &mut Client, ids: &[String], label: &str) -> anyhow::Result<HashMap<String, Job>> {
     let tty = std::io::stderr().is_terminal();
     let bar = if tty { ProgressBar::new(0) } else { ProgressBar::hidden() };
     bar.set_style(ProgressStyle::with_template("{spinner} [{elapsed_precise}] {bar:30} {pos}/{len} steps  {msg}").expect("valid template"));
@@ -112,7 +113,7 @@ pub async fn wait_all(client: &mut Client, ids: &[String]) -> anyhow::Result<Has
         bar.set_message(format!("{done}/{} jobs finished", ids.len()));
         // Without a terminal, a plain line every 10 s.
         if !tty && polls.is_multiple_of(5) {
-            eprintln!("transfer: {done}/{} jobs finished, {steps}/{total} env steps", ids.len());
+            eprintln!("{label}: {done}/{} jobs finished, {steps}/{total} env steps", ids.len());
         }
         if done == ids.len() {
             bar.finish_and_clear();
@@ -149,7 +150,7 @@ pub async fn run(client: &mut Client, plans: &[EnvJobs]) -> anyhow::Result<Repor
         eprintln!("{}: transfer {t}, true-reward SAC {s}, random {r}", p.env);
     }
     let all: Vec<String> = ids.iter().flatten().cloned().collect();
-    let jobs = wait_all(client, &all).await?;
+    let jobs = wait_all(client, &all, "transfer").await?;
     let rows = report(client, plans, &ids, &jobs).await?;
     Ok(Report { rows, all_succeeded: jobs.values().all(|j| state_name(j) == "succeeded") })
 }
