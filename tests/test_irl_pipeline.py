@@ -3,9 +3,9 @@ a SAC expert, a collect job writing a 1-trajectory dataset, then each IRL algori
 for a smoke budget (2 iterations), which must finish with finite metrics and a
 reward checkpoint; then a transfer job on PointMazeIV with the ST-IRL reward, the
 random-policy reference, and the refusals of rewards that do not fit. Also the IRL
-bad-input cases. Learning quality at a real budget is asserted elsewhere, in CI:
-ST-IRL's by tests/test_crash_recovery.py, the transfer's by
-tests/test_transfer_chain.py."""
+bad-input cases. Learning quality at a real budget is asserted elsewhere: ST-IRL's
+in CI by tests/test_crash_recovery.py, the transfer's by the slow checks
+tests/test_transfer_chain.py and tests/test_slow_transfer.py."""
 
 from __future__ import annotations
 
