@@ -224,6 +224,16 @@ def cli(server: Server | None, *args: str, timeout: float = 120) -> subprocess.C
     return subprocess.run([str(BIN / "stirl"), *args], capture_output=True, text=True, timeout=timeout, env=env)
 
 
+def study_report(tmp_path: Path, *args: str, timeout: float) -> dict:
+    """Runs `stirl study ARGS` in embedded mode with 2 workers under `tmp_path`,
+    prints its table, asserts exit 0 and returns its report.json."""
+    out = tmp_path / "report"
+    done = cli(None, "study", *args, "--workers", "2", "--data-dir", str(tmp_path / "data"), "--output-dir", str(out), timeout=timeout)
+    print(done.stdout)
+    assert done.returncode == 0, done.stderr[-3000:]
+    return json.loads((out / "report.json").read_text())
+
+
 def get_job(server: Server, job_id: str) -> jobs_pb2.Job:
     return server.jobs.GetJob(jobs_pb2.GetJobRequest(id=job_id))
 

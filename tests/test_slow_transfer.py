@@ -15,7 +15,7 @@ from __future__ import annotations
 import json
 
 import pytest
-from conftest import cli
+from conftest import study_report
 
 TRANSFER_BAR = 0.8
 VARIANTS_AT_BAR = 4
@@ -25,11 +25,7 @@ RANDOM_BAR = 0.2
 
 @pytest.mark.slow
 def test_the_transfer_study_at_its_default_budget(tmp_path):
-    out = tmp_path / "report"
-    done = cli(None, "study", "--workers", "2", "--data-dir", str(tmp_path / "data"), "--output-dir", str(out), timeout=3 * 3600)
-    print(done.stdout)
-    assert done.returncode == 0, done.stderr[-3000:]
-    summary = json.loads((out / "report.json").read_text())["summary"]
+    summary = study_report(tmp_path, timeout=3 * 3600)["summary"]
     success = {s["env"]: {k: s[k]["success"]["mean"] for k in ("transfer", "true_reward", "random")} for s in summary}
     print(json.dumps(success))
     assert sum(s["transfer"] >= TRANSFER_BAR for s in success.values()) >= VARIANTS_AT_BAR, success

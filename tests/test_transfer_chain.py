@@ -22,7 +22,7 @@ from __future__ import annotations
 import json
 
 import pytest
-from conftest import cli
+from conftest import study_report
 
 VARIANT = "stirl/PointMazeII-v0"
 IRL_ITERATIONS = 150
@@ -33,12 +33,8 @@ RANDOM_BAR = 0.2
 
 @pytest.mark.slow
 def test_a_reward_learned_on_the_original_maze_transfers_to_a_moved_wall(tmp_path):
-    out = tmp_path / "report"
     args = ("--seeds", "1", "--variants", VARIANT, "--irl-iterations", str(IRL_ITERATIONS), "--transfer-steps", str(TRANSFER_STEPS))
-    done = cli(None, "study", *args, "--workers", "2", "--data-dir", str(tmp_path / "data"), "--output-dir", str(out), timeout=1500)
-    print(done.stdout)
-    assert done.returncode == 0, done.stderr[-3000:]
-    report = json.loads((out / "report.json").read_text())
+    report = study_report(tmp_path, *args, timeout=1500)
     [[row]] = report["per_seed"]
     print(json.dumps({"transfer": row["transfer"], "true_reward": row["true_reward"], "random": row["random"]}))
     assert row["env"] == VARIANT
