@@ -123,7 +123,16 @@ pub async fn run(client: &mut Client, jobs: &[String], requested: &str, output: 
     for (job, rows) in &fetched {
         let s = summarize(rows, tag);
         let wall = s.wall_s.map(|w| format!("{w:.0}")).unwrap_or_else(|| "-".into());
-        println!("{:<16} {:<32} {:<10} {:>12} {:>12} {:>12} {:>9}", job.id, job.name, state_name(job), cell(s.final_value), cell(s.best_value), cell(s.final_w), wall);
+        println!(
+            "{:<16} {:<32} {:<10} {:>12} {:>12} {:>12} {:>9}",
+            job.id,
+            job.name,
+            state_name(job),
+            cell(s.final_value),
+            cell(s.best_value),
+            cell(s.final_w),
+            wall
+        );
         let points: Vec<(f64, f64)> = curve(rows, tag).into_iter().map(|(x, y)| (x as f64, y)).collect();
         series.push(plot::Series { label: format!("{} ({})", job.name, job.id), points });
     }

@@ -7,8 +7,8 @@ pub mod maze;
 pub mod plot;
 pub mod plot_maze;
 pub mod progress;
-pub mod reward_report;
 pub mod reward_net;
+pub mod reward_report;
 pub mod rollouts;
 pub mod stats;
 pub mod study;
@@ -75,10 +75,8 @@ pub async fn connect(conn: &Connection) -> anyhow::Result<Client> {
         }
         endpoint = endpoint.tls_config(tls).map_err(|e| anyhow::anyhow!("TLS setup for {url}: {e}"))?;
     }
-    let channel = endpoint
-        .connect()
-        .await
-        .map_err(|e| anyhow::anyhow!("cannot reach the stirl server at {url}: {} (start one with `stirl server`)", error_chain(&e)))?;
+    let channel =
+        endpoint.connect().await.map_err(|e| anyhow::anyhow!("cannot reach the stirl server at {url}: {} (start one with `stirl server`)", error_chain(&e)))?;
     let bearer = match &conn.token {
         Some(t) => Some(format!("Bearer {}", t.expose()).parse().map_err(|_| anyhow::anyhow!("the client token is not valid header text"))?),
         None => None,
@@ -116,7 +114,11 @@ pub fn write_json(path: &std::path::Path, value: &impl serde::Serialize) -> anyh
 /// A server error as one readable line.
 pub fn status_line(s: &tonic::Status) -> String {
     let msg = s.message().trim();
-    if msg.is_empty() { format!("server error: {:?}", s.code()) } else { msg.to_string() }
+    if msg.is_empty() {
+        format!("server error: {:?}", s.code())
+    } else {
+        msg.to_string()
+    }
 }
 
 pub fn state_name(job: &Job) -> &'static str {

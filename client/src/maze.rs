@@ -199,8 +199,15 @@ pub const GOAL_COLOR: RGBColor = RGBColor(255, 230, 0); // the goal site, 1 0.9 
 pub const START_COLOR: RGBColor = RGBColor(26, 77, 230); // the point, 0.1 0.3 0.9
 /// Rollout colours, cycled: Tableau 10 less its yellow-greens (the goal is yellow)
 /// and its blue (the start box), the strongest first.
-pub const PATH_COLORS: [RGBColor; 7] =
-    [RGBColor(214, 39, 40), RGBColor(148, 103, 189), RGBColor(255, 127, 14), RGBColor(0, 0, 0), RGBColor(227, 119, 194), RGBColor(23, 190, 207), RGBColor(140, 86, 75)];
+pub const PATH_COLORS: [RGBColor; 7] = [
+    RGBColor(214, 39, 40),
+    RGBColor(148, 103, 189),
+    RGBColor(255, 127, 14),
+    RGBColor(0, 0, 0),
+    RGBColor(227, 119, 194),
+    RGBColor(23, 190, 207),
+    RGBColor(140, 86, 75),
+];
 
 /// The colour of rollout `k`.
 pub fn path_color(k: usize) -> RGBColor {
@@ -296,7 +303,9 @@ where
             let (vmin, vmax) = heat.range();
             let cells = (0..heat.n).flat_map(|j| (0..heat.n).map(move |i| (i, j)));
             chart
-                .draw_series(cells.map(|(i, j)| Rectangle::new(rect_points(heat.cell(i, j)), viridis((heat.values[j * heat.n + i] - vmin) / (vmax - vmin)).filled())))
+                .draw_series(
+                    cells.map(|(i, j)| Rectangle::new(rect_points(heat.cell(i, j)), viridis((heat.values[j * heat.n + i] - vmin) / (vmax - vmin)).filled())),
+                )
                 .map_err(|e| err(&e))?
         }
     };
@@ -442,10 +451,13 @@ mod tests {
     #[test]
     fn paths_run_to_absorption_and_success_is_the_last_position() {
         // Episode 0 ends at the goal; episode 1 is absorbed after 1 step, far from it.
-        let obs = Array3::from_shape_vec((2, 3, 4), vec![
-            0.5, 0.1, 0.0, 0.0, 0.5, 0.5, 0.0, 0.0, 0.52, 0.75, 0.0, 0.0, //
-            0.5, 0.1, 0.0, 0.0, 0.6, 0.2, 0.0, 0.0, 0.6, 0.2, 0.0, 0.0,
-        ])
+        let obs = Array3::from_shape_vec(
+            (2, 3, 4),
+            vec![
+                0.5, 0.1, 0.0, 0.0, 0.5, 0.5, 0.0, 0.0, 0.52, 0.75, 0.0, 0.0, //
+                0.5, 0.1, 0.0, 0.0, 0.6, 0.2, 0.0, 0.0, 0.6, 0.2, 0.0, 0.0,
+            ],
+        )
         .unwrap();
         let data = Rollouts { obs, rews: Array2::zeros((2, 2)), lengths: Array1::from(vec![2, 1]) };
         let paths = positions(&data);

@@ -30,7 +30,10 @@ pub fn parse_target(target: &str) -> anyhow::Result<(String, Option<String>)> {
         Some((j, c)) => (j, Some(c.trim_end_matches('/'))),
         None => (target, None),
     };
-    anyhow::ensure!(!job.is_empty() && checkpoint.is_none_or(|c| !c.is_empty() && !c.contains('/')), "`{target}`: expected JOB or JOB/CHECKPOINT (a folder such as step-0000012345)");
+    anyhow::ensure!(
+        !job.is_empty() && checkpoint.is_none_or(|c| !c.is_empty() && !c.contains('/')),
+        "`{target}`: expected JOB or JOB/CHECKPOINT (a folder such as step-0000012345)"
+    );
     Ok((job.to_string(), checkpoint.map(str::to_string)))
 }
 
@@ -75,14 +78,27 @@ impl std::fmt::Display for Drawn {
         writeln!(f, "  rollouts  {} {mode} (collect job {}, dataset {})", self.episodes, self.collect, self.dataset)?;
         writeln!(f, "  success   {}/{} end inside the goal disc (radius {})", self.reached, self.episodes, maze::GOAL_RADIUS)?;
         if let Some(h) = &self.heat {
-            writeln!(f, "  reward    {} on a {n}x{n} grid: min {:.4}, max {:.4} ({}, iteration {})", h.label, h.min, h.max, h.algorithm, h.iteration, n = HEAT_GRID)?;
+            writeln!(
+                f,
+                "  reward    {} on a {n}x{n} grid: min {:.4}, max {:.4} ({}, iteration {})",
+                h.label,
+                h.min,
+                h.max,
+                h.algorithm,
+                h.iteration,
+                n = HEAT_GRID
+            )?;
         }
         write!(f, "wrote {} ({}x{})", self.output.display(), maze::WIDTH, maze::HEIGHT)
     }
 }
 
 fn mode(stochastic: bool) -> &'static str {
-    if stochastic { "stochastic" } else { "deterministic" }
+    if stochastic {
+        "stochastic"
+    } else {
+        "deterministic"
+    }
 }
 
 /// `stirl plot-maze`: draws, then prints what it drew.
@@ -139,7 +155,11 @@ async fn policy_checkpoint(client: &mut Client, job_id: &str, requested: Option<
 pub async fn reward_heat(client: &mut Client, job_id: &str, checkpoint: &str) -> anyhow::Result<(Heat, RewardManifest)> {
     tch::set_num_threads(1);
     let learned = reward_net::fetch(client, job_id, checkpoint).await?;
-    anyhow::ensure!(learned.manifest.obs_dim == 4, "checkpoint {checkpoint}'s reward scores {}-wide observations; PointMaze observes (x, y, vx, vy)", learned.manifest.obs_dim);
+    anyhow::ensure!(
+        learned.manifest.obs_dim == 4,
+        "checkpoint {checkpoint}'s reward scores {}-wide observations; PointMaze observes (x, y, vx, vy)",
+        learned.manifest.obs_dim
+    );
     let values = learned.score(&heat_states(HEAT_GRID))?;
     Ok((Heat { n: HEAT_GRID, values, label: "r_θ(x, y, 0, 0)".into() }, learned.reward))
 }

@@ -20,7 +20,13 @@ pub fn load_reward(bytes: &[u8], obs_dim: i64, shape: &RewardShape) -> anyhow::R
     }
     for (name, var) in vars {
         let t = tensors.get(&name).with_context(|| format!("reward.safetensors has no `{name}`"))?;
-        anyhow::ensure!(t.size() == var.size(), "reward.safetensors: `{name}` is {:?}, expected {:?} (obs_dim {obs_dim}, hidden {})", t.size(), var.size(), shape.hidden);
+        anyhow::ensure!(
+            t.size() == var.size(),
+            "reward.safetensors: `{name}` is {:?}, expected {:?} (obs_dim {obs_dim}, hidden {})",
+            t.size(),
+            var.size(),
+            shape.hidden
+        );
         let mut var = var;
         tch::no_grad(|| var.copy_(t));
     }
@@ -58,7 +64,8 @@ impl LearnedReward {
 /// Downloads `checkpoints/<checkpoint>/{manifest.json, reward.safetensors}` of
 /// `job_id` (the `DownloadArtifact` RPC) and loads the reward.
 pub async fn fetch(client: &mut Client, job_id: &str, checkpoint: &str) -> anyhow::Result<LearnedReward> {
-    let manifest: Manifest = serde_json::from_slice(&download_artifact(client, job_id, &format!("checkpoints/{checkpoint}/manifest.json")).await?).context("manifest.json")?;
+    let manifest: Manifest =
+        serde_json::from_slice(&download_artifact(client, job_id, &format!("checkpoints/{checkpoint}/manifest.json")).await?).context("manifest.json")?;
     let reward = manifest.reward.clone().with_context(|| format!("checkpoint {checkpoint} has no reward section in its manifest"))?;
     let bytes = download_artifact(client, job_id, &format!("checkpoints/{checkpoint}/reward.safetensors")).await?;
     let (vs, net) = load_reward(&bytes, manifest.obs_dim as i64, &reward.shape())?;
@@ -80,16 +87,21 @@ mod tests {
         let bytes = stirl_server::learn::weights::to_safetensors(&named, None).unwrap();
         let (_vs2, loaded) = load_reward(&bytes, 3, &shape(8)).unwrap();
         let states = [0.1f32, -0.2, 0.3, 1.0, 2.0, -3.0];
-        let want: Vec<f64> = Vec::<f32>::try_from(&tch::no_grad(|| net.forward(&Tensor::from_slice(&states).view([2, 3])))).unwrap().into_iter().map(f64::from).collect();
+        let want: Vec<f64> =
+            Vec::<f32>::try_from(&tch::no_grad(|| net.forward(&Tensor::from_slice(&states).view([2, 3])))).unwrap().into_iter().map(f64::from).collect();
         assert_eq!(score(&loaded, None, &states, 3).unwrap(), want);
         // A reward learned on normalised states is scored on normalised states.
         let stats = stirl_server::store::checkpoint::ObsNormStats { mean: vec![0.1, 0.0, 1.0], std: vec![0.5, 2.0, 4.0] };
         let norm = ObsNorm::from_stats(&stats, 3, Device::Cpu).unwrap();
         let by_hand = [0.0f32, -0.1, -0.175, 1.8, 1.0, -1.0];
-        let want: Vec<f64> = Vec::<f32>::try_from(&tch::no_grad(|| net.forward(&Tensor::from_slice(&by_hand).view([2, 3])))).unwrap().into_iter().map(f64::from).collect();
+        let want: Vec<f64> =
+            Vec::<f32>::try_from(&tch::no_grad(|| net.forward(&Tensor::from_slice(&by_hand).view([2, 3])))).unwrap().into_iter().map(f64::from).collect();
         let got = score(&loaded, Some(&norm), &states, 3).unwrap();
         assert!(got.iter().zip(&want).all(|(g, w)| (g - w).abs() < 1e-6), "{got:?} vs {want:?}");
         let err = load_reward(&bytes, 3, &shape(16)).err().unwrap().to_string();
-        assert!(err.contains("expected [16, 3]") || err.contains("expected [16, 16]") || err.contains("expected [1, 16]") || err.contains("expected [16]"), "{err}");
+        assert!(
+            err.contains("expected [16, 3]") || err.contains("expected [16, 16]") || err.contains("expected [1, 16]") || err.contains("expected [16]"),
+            "{err}"
+        );
     }
 }

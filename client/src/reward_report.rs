@@ -113,7 +113,10 @@ pub async fn run(client: &mut Client, job_id: &str, opt: Options<'_>) -> anyhow:
     let (manifest, reward) = (&learned.manifest, &learned.reward);
     let final_policy = checkpoints_with(&artifacts, "policy.safetensors").last().cloned().with_context(|| format!("job {job_id} has no policy checkpoint"))?;
 
-    let sources = [("random policy", "random", Source::Random), ("final policy", "policy", Source::Policy { checkpoint: final_policy.clone(), deterministic: opt.deterministic })];
+    let sources = [
+        ("random policy", "random", Source::Random),
+        ("final policy", "policy", Source::Policy { checkpoint: final_policy.clone(), deterministic: opt.deterministic }),
+    ];
     // Both collect jobs are submitted before waiting, so they run side by side.
     let mut submitted = Vec::new();
     for (label, short, source) in &sources {

@@ -28,7 +28,13 @@ pub fn read_rollouts(npz: Vec<u8>) -> anyhow::Result<Rollouts> {
     let rews: Array2<f32> = r.by_name("rews").context("dataset: reading `rews`")?;
     let lengths: Array1<u32> = r.by_name("lengths").context("dataset: reading `lengths`")?;
     let (n, t1, _) = obs.dim();
-    anyhow::ensure!(rews.dim() == (n, t1.saturating_sub(1)) && lengths.len() == n, "dataset: obs {:?}, rews {:?} and lengths {:?} do not fit together", obs.dim(), rews.dim(), lengths.len());
+    anyhow::ensure!(
+        rews.dim() == (n, t1.saturating_sub(1)) && lengths.len() == n,
+        "dataset: obs {:?}, rews {:?} and lengths {:?} do not fit together",
+        obs.dim(),
+        rews.dim(),
+        lengths.len()
+    );
     Ok(Rollouts { obs, rews, lengths })
 }
 
@@ -47,7 +53,14 @@ pub fn checkpoints_with(artifacts: &[Artifact], file: &str) -> Vec<String> {
 /// The checkpoint folder to use: `requested`, or the job's best
 /// (`checkpoints/best.txt`), or else its newest folder holding `file`. It must
 /// hold `file`; `what` names it in the error ("a reward", "a policy").
-pub async fn resolve_checkpoint(client: &mut Client, job_id: &str, artifacts: &[Artifact], requested: Option<String>, file: &str, what: &str) -> anyhow::Result<String> {
+pub async fn resolve_checkpoint(
+    client: &mut Client,
+    job_id: &str,
+    artifacts: &[Artifact],
+    requested: Option<String>,
+    file: &str,
+    what: &str,
+) -> anyhow::Result<String> {
     let have = checkpoints_with(artifacts, file);
     let checkpoint = match requested {
         Some(c) => c,
@@ -56,7 +69,11 @@ pub async fn resolve_checkpoint(client: &mut Client, job_id: &str, artifacts: &[
             Err(_) => have.last().cloned().with_context(|| format!("job {job_id} has no checkpoint with {what} yet"))?,
         },
     };
-    anyhow::ensure!(have.contains(&checkpoint), "job {job_id} has no checkpoint `{checkpoint}` with {what} (it has: {})", if have.is_empty() { "none".into() } else { have.join(", ") });
+    anyhow::ensure!(
+        have.contains(&checkpoint),
+        "job {job_id} has no checkpoint `{checkpoint}` with {what} (it has: {})",
+        if have.is_empty() { "none".into() } else { have.join(", ") }
+    );
     Ok(checkpoint)
 }
 
@@ -83,7 +100,15 @@ pub fn collect_spec(job: &Job, name: String, source: &Source, episodes: u32) -> 
             random: None,
         },
     };
-    JobSpec { kind: "collect".into(), name: Some(name), env: spec.env.clone(), seed: spec.seed, horizon: spec.horizon, collect: Some(collect), ..Default::default() }
+    JobSpec {
+        kind: "collect".into(),
+        name: Some(name),
+        env: spec.env.clone(),
+        seed: spec.seed,
+        horizon: spec.horizon,
+        collect: Some(collect),
+        ..Default::default()
+    }
 }
 
 /// Submits a collect job; returns its id.
@@ -96,7 +121,8 @@ pub async fn submit_collect(client: &mut Client, spec: JobSpec) -> anyhow::Resul
 pub async fn wait_dataset(client: &mut Client, id: &str, label: &str) -> anyhow::Result<(String, Rollouts)> {
     let done = progress::watch(client, id).await?;
     anyhow::ensure!(state_name(&done) == "succeeded", "collect job {id} ({label}) {}: {}", state_name(&done), done.reason);
-    let dataset = done.reason.strip_prefix("wrote dataset ").with_context(|| format!("collect job {id} did not name its dataset: `{}`", done.reason))?.trim().to_string();
+    let dataset =
+        done.reason.strip_prefix("wrote dataset ").with_context(|| format!("collect job {id} did not name its dataset: `{}`", done.reason))?.trim().to_string();
     let data = read_rollouts(download_dataset(client, &dataset).await?).with_context(|| format!("dataset {dataset}"))?;
     Ok((dataset, data))
 }
@@ -132,7 +158,13 @@ pub(crate) mod tests {
             state_only: false,
             success_rate: None,
         };
-        let data = stirl_server::store::dataset::Rollouts { obs: d.obs.clone(), acts: Array3::zeros((2, 2, 1)), rews: d.rews.clone(), terminated: Array2::zeros((2, 2)), lengths: d.lengths.clone() };
+        let data = stirl_server::store::dataset::Rollouts {
+            obs: d.obs.clone(),
+            acts: Array3::zeros((2, 2, 1)),
+            rews: d.rews.clone(),
+            terminated: Array2::zeros((2, 2)),
+            lengths: d.lengths.clone(),
+        };
         stirl_server::store::dataset::write(dir.path(), &meta, &data).unwrap();
         let back = read_rollouts(std::fs::read(dir.path().join("d-t.npz")).unwrap()).unwrap();
         assert_eq!((back.obs, back.rews, back.lengths), (d.obs, d.rews, d.lengths));
@@ -159,7 +191,13 @@ pub(crate) mod tests {
     #[test]
     fn checkpoint_folders_come_from_artifact_names() {
         let a = |n: &str| Artifact { job_id: "j".into(), name: n.into(), size_bytes: 1, kind: "x".into() };
-        let arts = [a("checkpoints/step-0000000200/reward.safetensors"), a("checkpoints/step-0000000100/reward.safetensors"), a("checkpoints/step-0000000200/policy.safetensors"), a("spec.toml"), a("checkpoints/best.txt")];
+        let arts = [
+            a("checkpoints/step-0000000200/reward.safetensors"),
+            a("checkpoints/step-0000000100/reward.safetensors"),
+            a("checkpoints/step-0000000200/policy.safetensors"),
+            a("spec.toml"),
+            a("checkpoints/best.txt"),
+        ];
         assert_eq!(checkpoints_with(&arts, "reward.safetensors"), ["step-0000000100", "step-0000000200"]);
         assert_eq!(checkpoints_with(&arts, "policy.safetensors"), ["step-0000000200"]);
     }

@@ -98,7 +98,13 @@ pub fn summarise(per_seed: &[Vec<Row>]) -> Vec<Summary> {
             let rows = per_seed.iter().map(move |rows| &rows[v]);
             let transfer = Stat::of(rows.clone().map(|r| &r.transfer));
             let transferred = transfer.success.is_some_and(|s| s.mean >= SUCCESS_BAR);
-            Summary { env: first[v].env.clone(), transfer, true_reward: Stat::of(rows.clone().map(|r| &r.true_reward)), random: Stat::of(rows.map(|r| &r.random)), transferred }
+            Summary {
+                env: first[v].env.clone(),
+                transfer,
+                true_reward: Stat::of(rows.clone().map(|r| &r.true_reward)),
+                random: Stat::of(rows.map(|r| &r.random)),
+                transferred,
+            }
         })
         .collect()
 }
@@ -246,8 +252,19 @@ async fn learn_rewards(client: &mut Client, dataset: &str, opt: &Options<'_>) ->
     for (seed, job) in jobs.iter().enumerate() {
         let p = job.progress.unwrap_or_default();
         let success = p.eval_success_rate.map(|s| format!("{:.0} %", 100.0 * s)).unwrap_or_else(|| "-".into());
-        eprintln!("    seed {seed}: ST-IRL job {} {}, final eval return {} success {success}", job.id, state_name(job), p.eval_return.map(|r| format!("{r:.1}")).unwrap_or_else(|| "-".into()));
-        anyhow::ensure!(state_name(job) == "succeeded", "the ST-IRL job {} (seed {seed}) {}, so there is no reward to transfer: {}", job.id, state_name(job), job.reason);
+        eprintln!(
+            "    seed {seed}: ST-IRL job {} {}, final eval return {} success {success}",
+            job.id,
+            state_name(job),
+            p.eval_return.map(|r| format!("{r:.1}")).unwrap_or_else(|| "-".into())
+        );
+        anyhow::ensure!(
+            state_name(job) == "succeeded",
+            "the ST-IRL job {} (seed {seed}) {}, so there is no reward to transfer: {}",
+            job.id,
+            state_name(job),
+            job.reason
+        );
     }
     Ok(jobs)
 }
@@ -334,7 +351,8 @@ pub fn table(summary: &[Summary], seeds: u32) -> String {
     out += &format!("{:<env_w$}  {head:>26}  {head:>26}  {head:>26}\n", "");
     for s in summary {
         let verdict = if s.transferred { format!("yes (mean success >= {SUCCESS_BAR})") } else { format!("NO (mean success < {SUCCESS_BAR})") };
-        out += &format!("{:<env_w$}  {:>26}  {:>26}  {:>26}  {verdict}\n", transfer::short_name(&s.env), cell(&s.transfer), cell(&s.true_reward), cell(&s.random));
+        out +=
+            &format!("{:<env_w$}  {:>26}  {:>26}  {:>26}  {verdict}\n", transfer::short_name(&s.env), cell(&s.transfer), cell(&s.true_reward), cell(&s.random));
     }
     let worked = summary.iter().filter(|s| s.transferred).count();
     out += &format!("the learned reward transferred (mean success >= {SUCCESS_BAR}) in {worked} of {} variants, over {seeds} seed(s)\n", summary.len());
@@ -360,7 +378,13 @@ mod tests {
     use super::*;
 
     fn options(seeds: u32, variants: &[&str]) -> Options<'static> {
-        Options { seeds, irl_iterations: None, transfer_steps: None, variants: variants.iter().map(|v| v.to_string()).collect(), output_dir: Path::new("/nonexistent") }
+        Options {
+            seeds,
+            irl_iterations: None,
+            transfer_steps: None,
+            variants: variants.iter().map(|v| v.to_string()).collect(),
+            output_dir: Path::new("/nonexistent"),
+        }
     }
 
     #[test]
@@ -401,7 +425,8 @@ mod tests {
         let err = |o: Options| check(&o).unwrap_err().to_string();
         assert_eq!(err(options(0, &VARIANTS)), "--seeds must be between 1 and 20, got 0");
         assert_eq!(err(options(21, &VARIANTS)), "--seeds must be between 1 and 20, got 21");
-        assert!(err(options(1, &["stirl/PointMazeVI-v0"])).starts_with("--variants: unknown PointMaze variant `stirl/PointMazeVI-v0`; expected one of stirl/PointMazeI-v0,"));
+        assert!(err(options(1, &["stirl/PointMazeVI-v0"]))
+            .starts_with("--variants: unknown PointMaze variant `stirl/PointMazeVI-v0`; expected one of stirl/PointMazeI-v0,"));
         assert!(err(options(1, &[SOURCE_ENV])).starts_with("--variants: unknown PointMaze variant `stirl/PointMaze-v0`"), "the source is not a target");
         let low = Options { transfer_steps: Some(500), ..options(1, &VARIANTS) };
         assert!(err(low).starts_with("invalid budget: sac.learning_starts"));
@@ -415,11 +440,17 @@ mod tests {
     #[test]
     fn the_summary_averages_seeds_per_variant_and_says_whether_it_transferred() {
         let row = |env: &str, t: f64, s: f64| Row { env: env.into(), transfer: outcome(t, -20.0), true_reward: outcome(s, -30.0), random: outcome(0.0, -80.0) };
-        let per_seed = vec![vec![row("stirl/PointMazeI-v0", 1.0, 0.0), row("stirl/PointMazeIV-v0", 0.0, 0.0)], vec![row("stirl/PointMazeI-v0", 0.8, 0.2), row("stirl/PointMazeIV-v0", 0.4, 0.0)]];
+        let per_seed = vec![
+            vec![row("stirl/PointMazeI-v0", 1.0, 0.0), row("stirl/PointMazeIV-v0", 0.0, 0.0)],
+            vec![row("stirl/PointMazeI-v0", 0.8, 0.2), row("stirl/PointMazeIV-v0", 0.4, 0.0)],
+        ];
         let summary = summarise(&per_seed);
         assert_eq!(summary.len(), 2);
         let one = &summary[0];
-        assert_eq!((one.env.as_str(), one.transfer.success.unwrap().mean, one.true_reward.success.unwrap().mean, one.transferred), ("stirl/PointMazeI-v0", 0.9, 0.1, true));
+        assert_eq!(
+            (one.env.as_str(), one.transfer.success.unwrap().mean, one.true_reward.success.unwrap().mean, one.transferred),
+            ("stirl/PointMazeI-v0", 0.9, 0.1, true)
+        );
         assert_eq!((summary[1].transfer.success.unwrap().mean, summary[1].transferred), (0.2, false));
         let t = table(&summary, 2);
         assert!(t.contains("PointMazeI-v0") && t.contains("yes (mean success >= 0.8)") && t.contains("NO (mean success < 0.8)"), "{t}");

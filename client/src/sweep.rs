@@ -136,7 +136,8 @@ pub fn build(path: &str, text: &str, axes: &[Axis]) -> anyhow::Result<Vec<GridPo
             let settings: Vec<(String, String)> = axes.iter().zip(&idx).map(|(a, &i)| (a.key.clone(), a.values[i].clone())).collect();
             let name = labels.iter().zip(&settings).fold(base_name.clone(), |n, (l, (_, v))| format!("{n}-{l}={v}"));
             let pairs: Vec<(&str, &str)> = settings.iter().map(|(k, v)| (k.as_str(), v.as_str())).collect();
-            let spec = with_settings(&base, &pairs, Some(&name))?.map_err(|e| anyhow::anyhow!("grid point {}: invalid job spec: {e} (nothing submitted)", describe(&settings)))?;
+            let spec = with_settings(&base, &pairs, Some(&name))?
+                .map_err(|e| anyhow::anyhow!("grid point {}: invalid job spec: {e} (nothing submitted)", describe(&settings)))?;
             Ok(GridPoint { name, settings, spec })
         })
         .collect()
@@ -236,7 +237,10 @@ mod tests {
     fn points_are_named_set_and_validated() {
         let pts = build("s.toml", IRL, &axes(&["critic.clip=10,0.01", "critic.optimizer=rmsprop,adam"])).unwrap();
         let names: Vec<_> = pts.iter().map(|p| p.name.as_str()).collect();
-        assert_eq!(names, ["maze-clip=10-optimizer=rmsprop", "maze-clip=10-optimizer=adam", "maze-clip=0.01-optimizer=rmsprop", "maze-clip=0.01-optimizer=adam"]);
+        assert_eq!(
+            names,
+            ["maze-clip=10-optimizer=rmsprop", "maze-clip=10-optimizer=adam", "maze-clip=0.01-optimizer=rmsprop", "maze-clip=0.01-optimizer=adam"]
+        );
         let c = pts[1].spec.critic.clone().unwrap();
         assert_eq!((c.clip, c.optimizer.as_deref()), (Some(10.0), Some("adam")));
         assert_eq!(pts[1].spec.name.as_deref(), Some("maze-clip=10-optimizer=adam"));

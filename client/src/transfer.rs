@@ -4,14 +4,14 @@
 
 use crate::{download_artifact, state_name, status_line, Client};
 use anyhow::Context;
-use stirl_server::irl::frozen::env_family;
-use stirl_server::store::checkpoint::Manifest;
-use stirl_server::api::job_api::is_final;
 use indicatif::{ProgressBar, ProgressStyle};
 use std::collections::HashMap;
 use std::io::IsTerminal;
 use std::time::Duration;
 use stirl_proto::v1::{CollectSpec, GetDatasetRequest, GetJobRequest, Job, JobSpec, RewardSpec, SubmitJobRequest};
+use stirl_server::api::job_api::is_final;
+use stirl_server::irl::frozen::env_family;
+use stirl_server::store::checkpoint::Manifest;
 
 /// The default base spec: the PointMaze transfer example.
 pub const DEFAULT_BASE: &str = include_str!("../../examples/transfer/point_maze_iv.toml");
@@ -137,7 +137,12 @@ pub async fn check_reward_family(client: &mut Client, reward: &str, plans: &[Env
     anyhow::ensure!(manifest.reward.is_some(), "`{reward}`: checkpoint {folder} holds no learned reward (only irl jobs write one)");
     for p in plans {
         let (from, to) = (env_family(&manifest.env), env_family(&p.env));
-        anyhow::ensure!(from == to, "the reward `{reward}` was learned on {} ({from} family) and does not apply to {} ({to} family); nothing was submitted", manifest.env, p.env);
+        anyhow::ensure!(
+            from == to,
+            "the reward `{reward}` was learned on {} ({from} family) and does not apply to {} ({to} family); nothing was submitted",
+            manifest.env,
+            p.env
+        );
     }
     Ok(())
 }
@@ -182,7 +187,12 @@ async fn random_outcome(client: &mut Client, job: &Job) -> anyhow::Result<Outcom
 pub async fn report(client: &mut Client, plans: &[EnvJobs], ids: &[[String; 3]], jobs: &HashMap<String, Job>) -> anyhow::Result<Vec<Row>> {
     let mut rows = Vec::new();
     for (p, [t, s, r]) in plans.iter().zip(ids) {
-        rows.push(Row { env: p.env.clone(), transfer: learner_outcome(&jobs[t]), true_reward: learner_outcome(&jobs[s]), random: random_outcome(client, &jobs[r]).await? });
+        rows.push(Row {
+            env: p.env.clone(),
+            transfer: learner_outcome(&jobs[t]),
+            true_reward: learner_outcome(&jobs[s]),
+            random: random_outcome(client, &jobs[r]).await?,
+        });
     }
     Ok(rows)
 }

@@ -13,10 +13,10 @@ use std::time::Duration;
 use stirl_proto::v1::job_service_server::JobServiceServer;
 use stirl_proto::v1::worker_service_server::WorkerServiceServer;
 use tokio::net::TcpListener;
-use tonic::service::interceptor::InterceptedService;
-use tonic::transport::{Identity, ServerTlsConfig};
 use tokio::sync::watch;
 use tokio_stream::wrappers::TcpListenerStream;
+use tonic::service::interceptor::InterceptedService;
+use tonic::transport::{Identity, ServerTlsConfig};
 
 /// Largest gRPC message accepted or sent. Workers keep batches under 4 MiB; the
 /// extra room is for policy updates of wide networks. Documented in the README.
@@ -180,9 +180,11 @@ pub async fn start(args: &ServerArgs) -> Result<RunningServer, StartError> {
         .register_encoded_file_descriptor_set(tonic_health::pb::FILE_DESCRIPTOR_SET)
         .build_v1()?;
     let guard = |role, name| Guard::new(tokens.clone(), role, name);
-    let jobs = JobServiceServer::new(JobApi { service: service.clone() }).max_decoding_message_size(MAX_MESSAGE_BYTES).max_encoding_message_size(MAX_MESSAGE_BYTES);
-    let workers =
-        WorkerServiceServer::new(WorkerApi { service: service.clone() }).max_decoding_message_size(MAX_MESSAGE_BYTES).max_encoding_message_size(MAX_MESSAGE_BYTES);
+    let jobs =
+        JobServiceServer::new(JobApi { service: service.clone() }).max_decoding_message_size(MAX_MESSAGE_BYTES).max_encoding_message_size(MAX_MESSAGE_BYTES);
+    let workers = WorkerServiceServer::new(WorkerApi { service: service.clone() })
+        .max_decoding_message_size(MAX_MESSAGE_BYTES)
+        .max_encoding_message_size(MAX_MESSAGE_BYTES);
     let mut builder = tonic::transport::Server::builder();
     if let Some(tls) = tls {
         builder = builder.tls_config(tls).map_err(|e| StartError::Tls(e.to_string()))?;
@@ -237,4 +239,3 @@ pub async fn termination_signal() {
     #[cfg(not(unix))]
     let _ = ctrl_c.await;
 }
-

@@ -62,15 +62,8 @@ fn main() {
     let terminated: Vec<f32> = (0..TRANSITIONS).map(|_| f32::from(u8::from(rng.random_bool(0.01)))).collect();
     ring.push(&Rows { obs: &obs, actions: &actions, rewards: &rewards, next_obs: &next_obs, terminated: &terminated });
 
-    let config = SacConfig {
-        hidden: vec![256, 256],
-        lr: 3e-4,
-        gamma: 0.99,
-        tau: 0.005,
-        fixed_alpha: None,
-        initial_alpha: 1.0,
-        target_entropy: -(ACT_DIM as f64),
-    };
+    let config =
+        SacConfig { hidden: vec![256, 256], lr: 3e-4, gamma: 0.99, tau: 0.005, fixed_alpha: None, initial_alpha: 1.0, target_entropy: -(ACT_DIM as f64) };
     let mut sac = Sac::new(config, OBS_DIM as i64, ACT_DIM as i64, Device::Cpu);
 
     let mut step = |rng: &mut StdRng| {
@@ -91,11 +84,5 @@ fn main() {
     if let Some(l) = last {
         assert!(l.qf.is_finite() && l.actor.is_finite(), "non-finite losses: {l:?}");
     }
-    println!(
-        "stirl updates_per_s={:.1} updates={} seconds={:.3} threads={}",
-        args.updates as f64 / seconds,
-        args.updates,
-        seconds,
-        tch::get_num_threads()
-    );
+    println!("stirl updates_per_s={:.1} updates={} seconds={:.3} threads={}", args.updates as f64 / seconds, args.updates, seconds, tch::get_num_threads());
 }

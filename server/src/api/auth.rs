@@ -100,7 +100,10 @@ impl Guard {
         let Some(value) = metadata.get("authorization") else {
             return Err(Status::unauthenticated(format!("{}: missing token (send metadata `authorization: Bearer <token>`)", self.service)));
         };
-        let presented = value.as_bytes().strip_prefix(b"Bearer ").ok_or_else(|| Status::unauthenticated(format!("{}: the authorization metadata must be `Bearer <token>`", self.service)))?;
+        let presented = value
+            .as_bytes()
+            .strip_prefix(b"Bearer ")
+            .ok_or_else(|| Status::unauthenticated(format!("{}: the authorization metadata must be `Bearer <token>`", self.service)))?;
         let is_client = client.matches(presented);
         let is_worker = worker.matches(presented);
         let admitted = match self.allow {

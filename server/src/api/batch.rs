@@ -119,7 +119,16 @@ pub fn decode_episode(t: &Trajectory, env: &EnvInfo, horizon: u32) -> Result<Epi
     if !t.episode_return.is_finite() {
         return Err(BatchError::NonFinite { field: "episode_return", row: 0 });
     }
-    Ok(EpisodeData { policy_version: t.policy_version, obs, actions, rewards, terminated: t.terminated.clone(), length: t.length, episode_return: t.episode_return, success: t.success })
+    Ok(EpisodeData {
+        policy_version: t.policy_version,
+        obs,
+        actions,
+        rewards,
+        terminated: t.terminated.clone(),
+        length: t.length,
+        episode_return: t.episode_return,
+        success: t.success,
+    })
 }
 
 #[cfg(test)]
@@ -180,7 +189,17 @@ mod tests {
     fn refuses_a_trajectory_longer_than_its_steps() {
         // Found by tests/fuzz_inputs.rs: `length` (steps before absorption) past the
         // horizon was accepted and went into the dataset's `lengths`.
-        let t = Trajectory { obs_dim: 2, act_dim: 1, steps: 2, obs: le(&[0.0; 6]), actions: le(&[0.0; 2]), rewards: le(&[0.0; 2]), terminated: vec![0, 0], length: 2, ..Default::default() };
+        let t = Trajectory {
+            obs_dim: 2,
+            act_dim: 1,
+            steps: 2,
+            obs: le(&[0.0; 6]),
+            actions: le(&[0.0; 2]),
+            rewards: le(&[0.0; 2]),
+            terminated: vec![0, 0],
+            length: 2,
+            ..Default::default()
+        };
         assert_eq!(decode_episode(&t, &ENV, 2).unwrap().length, 2);
         let t = Trajectory { length: 3, ..t };
         assert_eq!(decode_episode(&t, &ENV, 2).unwrap_err(), BatchError::EpisodeLength { length: 3, steps: 2 });

@@ -9,7 +9,9 @@ use std::sync::atomic::Ordering;
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 use stirl_proto::v1::worker_service_server::WorkerService;
-use stirl_proto::v1::{server_message, worker_message, EnvDescription, EvalResult, Rejected, ServerMessage, TaskFailed, Trajectory, TransitionBatch, Welcome, WorkerMessage};
+use stirl_proto::v1::{
+    server_message, worker_message, EnvDescription, EvalResult, Rejected, ServerMessage, TaskFailed, Trajectory, TransitionBatch, Welcome, WorkerMessage,
+};
 use tokio::sync::mpsc;
 use tokio_stream::wrappers::ReceiverStream;
 use tonic::{Request, Response, Status, Streaming};
@@ -44,7 +46,8 @@ impl WorkerService for WorkerApi {
         }
         let cfg = &self.service.config;
         let (tx, rx) = mpsc::channel(OUTBOX);
-        let welcome = Welcome { heartbeat_ms: cfg.heartbeat.as_millis() as u32, lease_ms: cfg.lease.as_millis() as u32, max_message_bytes: cfg.max_message_bytes as u32 };
+        let welcome =
+            Welcome { heartbeat_ms: cfg.heartbeat.as_millis() as u32, lease_ms: cfg.lease.as_millis() as u32, max_message_bytes: cfg.max_message_bytes as u32 };
         tx.send(Ok(ServerMessage { msg: Some(server_message::Msg::Welcome(welcome)) })).await.map_err(|_| Status::cancelled("worker went away"))?;
         if let Err(e) = self.service.registry.worker_seen(&hello.worker_id, &hello.incarnation, hello.env_ids.len()) {
             tracing::warn!("cannot record worker {}: {e}", hello.worker_id);
@@ -200,7 +203,9 @@ fn accept(job: &JobRuntime, d: crate::jobs::runtime::DecodedBatch) {
 }
 
 fn on_eval(service: &Arc<Service>, session: u64, r: EvalResult) {
-    let Some((worker, Pending::Rollout { job_id, request, .. })) = take_pending(service, session, r.task_id).filter(|(_, p)| matches!(p, Pending::Rollout { request, .. } if request.kind == RolloutKind::Eval)) else {
+    let Some((worker, Pending::Rollout { job_id, request, .. })) =
+        take_pending(service, session, r.task_id).filter(|(_, p)| matches!(p, Pending::Rollout { request, .. } if request.kind == RolloutKind::Eval))
+    else {
         return reject(service, session, r.task_id, format!("no eval task {} is pending on this worker", r.task_id));
     };
     let Some(job) = service.active_job(&job_id) else { return };
@@ -223,7 +228,13 @@ fn on_eval(service: &Arc<Service>, session: u64, r: EvalResult) {
         lock(&job.rollouts).push_front(request);
         return reject(service, session, r.task_id, format!("{p} (from worker {worker}; the eval is re-queued)"));
     }
-    job.to_learner(LearnerMsg::Eval(EvalOutcome { policy_version: r.policy_version, returns: r.returns, lengths: r.lengths, successes: r.successes, reached: r.reached }));
+    job.to_learner(LearnerMsg::Eval(EvalOutcome {
+        policy_version: r.policy_version,
+        returns: r.returns,
+        lengths: r.lengths,
+        successes: r.successes,
+        reached: r.reached,
+    }));
 }
 
 fn on_trajectory(service: &Arc<Service>, session: u64, t: Trajectory) {

@@ -82,8 +82,8 @@ impl AdversarialTrainer {
 mod tests {
     use super::*;
     use crate::jobs::spec::resolve;
-    use stirl_proto::v1::JobSpec;
     use rand::SeedableRng;
+    use stirl_proto::v1::JobSpec;
 
     fn settings(algorithm: &str) -> IrlSettings {
         let text = format!("kind = \"irl\"\nenv = \"Hopper-v5\"\ndataset = \"d\"\nhorizon = 4\nalgorithm = \"{algorithm}\"\n[critic]\nlr = 0.003\nhidden = 16");

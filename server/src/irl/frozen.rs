@@ -60,7 +60,11 @@ pub fn check_fits(ckpt: &RewardCheckpoint, reference: &str, env: &str, obs_dim: 
         return Err(format!("`{reference}` scores {}-wide observations (learned on `{source}`), but `{env}` observes {obs_dim}", ckpt.manifest.obs_dim));
     }
     if env_family(source) != env_family(env) {
-        return Err(format!("`{reference}` was learned on `{source}` ({} family); it does not apply to `{env}` ({} family)", env_family(source), env_family(env)));
+        return Err(format!(
+            "`{reference}` was learned on `{source}` ({} family); it does not apply to `{env}` ({} family)",
+            env_family(source),
+            env_family(env)
+        ));
     }
     Ok(())
 }
@@ -141,10 +145,29 @@ mod tests {
         let named: Vec<(String, Tensor)> = vs.variables().into_iter().collect();
         std::fs::write(dir.path().join(REWARD_FILE), to_safetensors(&named, None).unwrap()).unwrap();
         let stats = ObsNormStats { mean: vec![1.0, -2.0], std: vec![0.5, 4.0] };
-        let reward = RewardManifest { algorithm: "st-irl".into(), hidden: 8, dataset: "d-1".into(), expert_trajs: 1, iteration: 3, bound: RewardBound::Tanh, inputs: None, obs_norm: Some(stats) };
+        let reward = RewardManifest {
+            algorithm: "st-irl".into(),
+            hidden: 8,
+            dataset: "d-1".into(),
+            expert_trajs: 1,
+            iteration: 3,
+            bound: RewardBound::Tanh,
+            inputs: None,
+            obs_norm: Some(stats),
+        };
         let manifest = Manifest {
-            job_id: "j-1".into(), env: "stirl/PointMaze-v0".into(), obs_dim: 2, act_dim: 2, hidden: vec![8], env_steps: 1, updates: 0,
-            policy_version: 0, alpha: 0.2, eval_return: None, reward: Some(reward.clone()), files: vec![],
+            job_id: "j-1".into(),
+            env: "stirl/PointMaze-v0".into(),
+            obs_dim: 2,
+            act_dim: 2,
+            hidden: vec![8],
+            env_steps: 1,
+            updates: 0,
+            policy_version: 0,
+            alpha: 0.2,
+            eval_return: None,
+            reward: Some(reward.clone()),
+            files: vec![],
         };
         let ckpt = RewardCheckpoint { dir: dir.path().to_path_buf(), manifest, reward };
         let frozen = FrozenReward::load(&ckpt, Device::Cpu).unwrap();

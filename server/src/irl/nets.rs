@@ -221,7 +221,10 @@ mod tests {
         let net = ResNet::new(&vs.root(), 4, 8, 3, None);
         let mut names: Vec<_> = vs.variables().into_keys().collect();
         names.sort();
-        assert_eq!(names, ["blocks.0.bias", "blocks.0.weight", "blocks.1.bias", "blocks.1.weight", "input.bias", "input.weight", "output.bias", "output.weight"]);
+        assert_eq!(
+            names,
+            ["blocks.0.bias", "blocks.0.weight", "blocks.1.bias", "blocks.1.weight", "input.bias", "input.weight", "output.bias", "output.weight"]
+        );
         let x = Tensor::randn([5, 4], (Kind::Float, Device::Cpu));
         assert_eq!(net.forward(&x).size(), [5]);
     }

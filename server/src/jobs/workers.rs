@@ -28,11 +28,19 @@ pub struct CollectTask {
 
 #[derive(Debug)]
 pub enum Pending {
-    Describe { job_id: String },
+    Describe {
+        job_id: String,
+    },
     /// A describe asked for outside any job (dataset import), answered through `reply`.
-    Probe { reply: tokio::sync::oneshot::Sender<Result<super::runtime::EnvInfo, String>> },
+    Probe {
+        reply: tokio::sync::oneshot::Sender<Result<super::runtime::EnvInfo, String>>,
+    },
     /// An EVAL or TRAJECTORIES task; `received` counts trajectories so far.
-    Rollout { job_id: String, request: RolloutRequest, received: u32 },
+    Rollout {
+        job_id: String,
+        request: RolloutRequest,
+        received: u32,
+    },
 }
 
 pub struct Worker {
@@ -95,10 +103,7 @@ impl WorkerPool {
     /// Removes and returns every worker not heard from within `lease`.
     pub fn expire(&mut self, lease: Duration, now: Instant) -> Vec<Expired> {
         let dead: Vec<u64> = self.workers.iter().filter(|(_, w)| now.duration_since(w.last_seen) > lease).map(|(&s, _)| s).collect();
-        dead.into_iter()
-            .filter_map(|s| self.workers.remove(&s))
-            .map(|worker| Expired { idle: now.duration_since(worker.last_seen), worker })
-            .collect()
+        dead.into_iter().filter_map(|s| self.workers.remove(&s)).map(|worker| Expired { idle: now.duration_since(worker.last_seen), worker }).collect()
     }
 
     pub fn connected(&self) -> usize {

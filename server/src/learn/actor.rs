@@ -26,11 +26,7 @@ impl Actor {
             layers.push(linear(root / format!("fc{}", i + 1), width, h));
             width = h;
         }
-        Self {
-            hidden: layers,
-            mu: linear(root / "mu", width, act_dim),
-            log_std: linear(root / "log_std", width, act_dim),
-        }
+        Self { hidden: layers, mu: linear(root / "mu", width, act_dim), log_std: linear(root / "log_std", width, act_dim) }
     }
 
     /// Mean and clamped log-std of the pre-squash Gaussian.
@@ -88,10 +84,7 @@ mod tests {
         let _actor = Actor::new(&vs.root(), 11, 3, &[256, 256]);
         let mut names: Vec<_> = vs.variables().into_keys().collect();
         names.sort();
-        assert_eq!(
-            names,
-            ["fc1.bias", "fc1.weight", "fc2.bias", "fc2.weight", "log_std.bias", "log_std.weight", "mu.bias", "mu.weight"]
-        );
+        assert_eq!(names, ["fc1.bias", "fc1.weight", "fc2.bias", "fc2.weight", "log_std.bias", "log_std.weight", "mu.bias", "mu.weight"]);
         assert_eq!(vs.variables()["fc1.weight"].size(), [256, 11]);
     }
 

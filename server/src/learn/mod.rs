@@ -6,8 +6,8 @@
 pub mod actor;
 pub mod collect;
 pub mod init;
-pub mod optim;
 pub mod learner;
+pub mod optim;
 pub mod polyak;
 pub mod replay;
 pub mod resume;

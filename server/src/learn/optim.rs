@@ -9,9 +9,16 @@ use tch::{nn::VarStore, Tensor};
 
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum Rule {
-    Adam { beta1: f64, beta2: f64, eps: f64 },
+    Adam {
+        beta1: f64,
+        beta2: f64,
+        eps: f64,
+    },
     /// No momentum, not centred: what `torch.optim.RMSprop` does by default.
-    RmsProp { alpha: f64, eps: f64 },
+    RmsProp {
+        alpha: f64,
+        eps: f64,
+    },
     Sgd,
 }
 
@@ -141,9 +148,7 @@ impl Optimizer {
         let mut state: Vec<(String, Tensor)> = self
             .slots
             .iter()
-            .flat_map(|(name, s)| {
-                [(format!("{name}.exp_avg"), s.exp_avg.shallow_clone()), (format!("{name}.exp_avg_sq"), s.exp_avg_sq.shallow_clone())]
-            })
+            .flat_map(|(name, s)| [(format!("{name}.exp_avg"), s.exp_avg.shallow_clone()), (format!("{name}.exp_avg_sq"), s.exp_avg_sq.shallow_clone())])
             .collect();
         state.push(("step".into(), Tensor::from(self.steps as i64)));
         state

@@ -9,10 +9,10 @@
 
 use super::actor::Actor;
 use super::optim::{copy_named, OptimConfig, Optimizer};
-use std::collections::HashMap;
 use super::polyak::polyak_update;
 use super::replay::Sample;
 use super::twin_q::TwinQ;
+use std::collections::HashMap;
 use tch::{nn, Device, Kind, Tensor};
 
 /// SAC hyperparameters. Defaults are in `jobs::spec`; this struct is the resolved set.

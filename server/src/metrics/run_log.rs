@@ -117,17 +117,11 @@ mod tests {
         let mut log = RunLog::open(dir.path(), Some(2)).unwrap();
         log.scalar("eval/return", 300, 301.0).unwrap();
         log.flush().unwrap();
-        let steps: Vec<(u64, f64)> = std::fs::read_to_string(&path)
-            .unwrap()
-            .lines()
-            .map(|l| serde_json::from_str::<Row>(l).map(|r| (r.step, r.value)).unwrap())
-            .collect();
+        let steps: Vec<(u64, f64)> =
+            std::fs::read_to_string(&path).unwrap().lines().map(|l| serde_json::from_str::<Row>(l).map(|r| (r.step, r.value)).unwrap()).collect();
         assert_eq!(steps, [(100, 100.0), (200, 200.0), (300, 301.0)]);
-        let events: Vec<_> = std::fs::read_dir(dir.path())
-            .unwrap()
-            .filter_map(|e| e.ok().map(|e| e.path()))
-            .filter(|p| p.to_string_lossy().contains("tfevents"))
-            .collect();
+        let events: Vec<_> =
+            std::fs::read_dir(dir.path()).unwrap().filter_map(|e| e.ok().map(|e| e.path())).filter(|p| p.to_string_lossy().contains("tfevents")).collect();
         assert_eq!(events.len(), 1, "one event file after reopening");
         let tb = crate::metrics::tensorboard::read_scalars(&events[0]).unwrap();
         assert_eq!(tb.iter().map(|(_, s, v)| (*s, *v)).collect::<Vec<_>>(), [(100, 100.0), (200, 200.0), (300, 301.0)]);

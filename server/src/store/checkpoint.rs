@@ -104,11 +104,8 @@ pub fn write(checkpoints: &Path, manifest: &Manifest, files: &[(String, Vec<u8>)
 
 /// Deletes all but the newest `keep` checkpoint folders and `protect`. Returns the deleted names.
 pub fn prune(checkpoints: &Path, keep: usize, protect: Option<&str>) -> std::io::Result<Vec<String>> {
-    let mut names: Vec<String> = std::fs::read_dir(checkpoints)?
-        .filter_map(|e| e.ok())
-        .filter_map(|e| e.file_name().into_string().ok())
-        .filter(|n| n.starts_with("step-"))
-        .collect();
+    let mut names: Vec<String> =
+        std::fs::read_dir(checkpoints)?.filter_map(|e| e.ok()).filter_map(|e| e.file_name().into_string().ok()).filter(|n| n.starts_with("step-")).collect();
     names.sort();
     let cut = names.len().saturating_sub(keep);
     let doomed: Vec<String> = names.into_iter().take(cut).filter(|n| Some(n.as_str()) != protect).collect();

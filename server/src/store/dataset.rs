@@ -160,7 +160,9 @@ pub fn import_states(path: &Path, obs_dim: u32, env: &str) -> Result<Array3<f32>
         let key = names.iter().find(|n| *n == "obs").or(if names.len() == 1 { names.first() } else { None });
         let key = key.ok_or_else(|| DatasetError::Shape("obs".into(), format!("the .npz holds {names:?}; name the states array `obs`")))?.clone();
         check_declared(r.by_name::<ndarray::OwnedRepr<HeaderOnly>, ndarray::Ix3>(&key), file_bytes, &key)?;
-        r.by_name::<ndarray::OwnedRepr<f32>, ndarray::Ix3>(&key).or_else(|_| r.by_name::<ndarray::OwnedRepr<f64>, ndarray::Ix3>(&key).map(|a| a.mapv(|v| v as f32))).map_err(|e| DatasetError::Shape(key.clone(), format!("expected a float (N, T, d) array: {e}")))?
+        r.by_name::<ndarray::OwnedRepr<f32>, ndarray::Ix3>(&key)
+            .or_else(|_| r.by_name::<ndarray::OwnedRepr<f64>, ndarray::Ix3>(&key).map(|a| a.mapv(|v| v as f32)))
+            .map_err(|e| DatasetError::Shape(key.clone(), format!("expected a float (N, T, d) array: {e}")))?
     } else {
         let read = |p: &Path| -> Result<Array3<f32>, DatasetError> {
             check_declared(<ndarray::Array3<HeaderOnly> as ndarray_npy::ReadNpyExt>::read_npy(std::fs::File::open(p)?), file_bytes, "obs")?;
@@ -168,7 +170,8 @@ pub fn import_states(path: &Path, obs_dim: u32, env: &str) -> Result<Array3<f32>
             match ndarray_npy::ReadNpyExt::read_npy(f) {
                 Ok(a) => Ok(a),
                 Err(_) => {
-                    let a: Array3<f64> = ndarray_npy::ReadNpyExt::read_npy(std::fs::File::open(p)?).map_err(|e| DatasetError::Shape("obs".into(), format!("expected a float (N, T, d) array: {e}")))?;
+                    let a: Array3<f64> = ndarray_npy::ReadNpyExt::read_npy(std::fs::File::open(p)?)
+                        .map_err(|e| DatasetError::Shape("obs".into(), format!("expected a float (N, T, d) array: {e}")))?;
                     Ok(a.mapv(|v| v as f32))
                 }
             }
@@ -259,13 +262,8 @@ mod tests {
     fn rollouts_round_trip_and_drop_the_first_state() {
         let dir = tempfile::tempdir().unwrap();
         let obs = Array3::from_shape_vec((1, 3, 2), vec![0.0, 0.0, 1.0, 1.0, 2.0, 2.0]).unwrap();
-        let data = Rollouts {
-            obs,
-            acts: Array3::zeros((1, 2, 1)),
-            rews: Array2::ones((1, 2)),
-            terminated: Array2::zeros((1, 2)),
-            lengths: Array1::from(vec![2]),
-        };
+        let data =
+            Rollouts { obs, acts: Array3::zeros((1, 2, 1)), rews: Array2::ones((1, 2)), terminated: Array2::zeros((1, 2)), lengths: Array1::from(vec![2]) };
         write(dir.path(), &meta("d1", false), &data).unwrap();
         let m = read_meta(dir.path(), "d1").unwrap();
         assert_eq!(m, meta("d1", false));
@@ -336,8 +334,11 @@ mod tests {
         }
         let (crc, size, n) = ((!crc).to_le_bytes(), (data.len() as u32).to_le_bytes(), (name.len() as u16).to_le_bytes());
         let mut local = [&0x0403_4b50u32.to_le_bytes()[..], &[20, 0, 0, 0, 0, 0, 0, 0, 0, 0], &crc, &size, &size, &n, &[0, 0], name.as_bytes(), data].concat();
-        let central = [&0x0201_4b50u32.to_le_bytes()[..], &[20, 0, 20, 0, 0, 0, 0, 0, 0, 0, 0, 0], &crc, &size, &size, &n, &[0; 12], &[0; 4], name.as_bytes()].concat();
-        let end = [&0x0605_4b50u32.to_le_bytes()[..], &[0, 0, 0, 0, 1, 0, 1, 0], &(central.len() as u32).to_le_bytes(), &(local.len() as u32).to_le_bytes(), &[0, 0]].concat();
+        let central =
+            [&0x0201_4b50u32.to_le_bytes()[..], &[20, 0, 20, 0, 0, 0, 0, 0, 0, 0, 0, 0], &crc, &size, &size, &n, &[0; 12], &[0; 4], name.as_bytes()].concat();
+        let end =
+            [&0x0605_4b50u32.to_le_bytes()[..], &[0, 0, 0, 0, 1, 0, 1, 0], &(central.len() as u32).to_le_bytes(), &(local.len() as u32).to_le_bytes(), &[0, 0]]
+                .concat();
         local.extend(central);
         local.extend(end);
         local

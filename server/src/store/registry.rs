@@ -5,9 +5,9 @@
 
 use prost::Message;
 use rusqlite::{params, Connection, OptionalExtension};
-use stirl_proto::v1::Progress;
 use std::path::Path;
 use std::sync::Mutex;
+use stirl_proto::v1::Progress;
 
 use crate::jobs::state::JobState;
 use crate::store::dataset::DatasetMeta;
