@@ -60,7 +60,7 @@ from pathlib import Path
 
 import grpc
 
-from stirl_worker.proto.stirl.v1 import jobs_pb2, jobs_pb2_grpc
+from stirl.v1 import jobs_pb2, jobs_pb2_grpc
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from workers import binary  # bench/workers.py: finds the built binaries

@@ -25,7 +25,7 @@ import grpc
 import gymnasium as gym
 import numpy as np
 
-from stirl_worker.proto.stirl.v1 import jobs_pb2, jobs_pb2_grpc
+from stirl.v1 import jobs_pb2, jobs_pb2_grpc
 
 ROOT = Path(__file__).resolve().parent.parent
 

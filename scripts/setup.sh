@@ -1,8 +1,8 @@
 #!/usr/bin/env bash
 # One setup path for the README, the tests and CI. Idempotent: re-running it only
 # does what is missing.
-#   - .venv: the lean CPU libtorch (torch wheel, no CUDA deps), the worker package
-#     and the test tools;
+#   - .venv: the lean CPU libtorch (torch wheel, no CUDA deps), the worker package,
+#     the client package and the test tools;
 #   - the Rust workspace (debug build, which the tests and the demo use).
 # Set STIRL_TORCH_FULL=1 for a GPU build: torch is installed with its CUDA
 # dependencies instead (see README, "GPU learner").
@@ -33,6 +33,14 @@ fi
 if ! "$VENV/bin/python" -c "import stirl_worker, pytest, tensorboard" 2>/dev/null; then
   echo "setup: installing the worker package and test tools"
   pip install -e "./worker-py[dev]" "tensorboard>=2.18"
+fi
+
+# The Python client is its own distribution (client-py/README.md says why); [dev] adds
+# its optional tqdm, pandas and gymnasium, and its test tools. Never its [sb3] extra,
+# which pulls torch.
+if ! "$VENV/bin/python" -c "import stirl, stirl.wrappers, tqdm, pandas" 2>/dev/null; then
+  echo "setup: installing the client package"
+  pip install -e "./client-py[dev]"
 fi
 
 echo "setup: building the Rust workspace"

@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
-# Runs every test: Rust unit tests, the worker's pytest suite, and the
-# cross-process end-to-end tests (real server, real workers, real MuJoCo).
+# Runs every test: Rust unit tests, the worker's and the client's pytest suites, and
+# the cross-process end-to-end tests (real server, real workers, real MuJoCo).
 # Slow checks are excluded; run them with `scripts/test.sh --slow`.
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -11,9 +11,14 @@ deploy/validate.sh  # compose, k8s and Dockerfile checks; also installs PyYAML f
 marker="not slow"
 if [ "${1:-}" = "--slow" ]; then marker="slow"; shift; fi
 
+echo "== lint (cargo fmt, ruff)"
+cargo fmt --all --check
+for pkg in worker-py client-py; do (cd "$pkg" && ruff check --quiet . && ruff format --check --quiet .); done
 echo "== cargo test"
 cargo test --workspace --quiet
 echo "== worker-py (pytest)"
 (cd worker-py && python -m pytest -q)
+echo "== client-py (pytest, -m '$marker')"
+(cd client-py && python -m pytest -q -m "$marker")
 echo "== end-to-end (pytest tests/, -m '$marker')"
 python -m pytest -q tests -m "$marker" "$@"

@@ -15,7 +15,7 @@ from pathlib import Path
 import grpc
 import pytest
 
-from stirl_worker.proto.stirl.v1 import jobs_pb2, jobs_pb2_grpc
+from stirl.v1 import jobs_pb2, jobs_pb2_grpc
 
 ROOT = Path(__file__).resolve().parent.parent
 BIN = ROOT / "target" / "debug"

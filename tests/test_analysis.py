@@ -13,7 +13,7 @@ import tomllib
 from conftest import cli, connected_workers, wait_final, wait_for
 from test_irl_pipeline import collect_dataset, irl_smoke_spec, submit
 
-from stirl_worker.proto.stirl.v1 import jobs_pb2
+from stirl.v1 import jobs_pb2
 
 PNG_SIZE = (1024, 640)
 # A PointMaze SAC job small enough for a smoke test (the expert example's settings

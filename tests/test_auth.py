@@ -12,7 +12,8 @@ import grpc
 import pytest
 from conftest import BIN, EXAMPLES, Server, Worker, cli, connected_workers, make_cert, wait_for
 
-from stirl_worker.proto.stirl.v1 import jobs_pb2, worker_pb2
+from stirl.v1 import jobs_pb2
+from stirl_worker.proto.stirl.v1 import worker_pb2
 
 REFLECTION = "/grpc.reflection.v1.ServerReflection/ServerReflectionInfo"
 

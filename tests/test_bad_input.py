@@ -2,12 +2,15 @@
 
 from __future__ import annotations
 
+import os
+import subprocess
+
 import grpc
 import numpy as np
-from conftest import EXAMPLES, cli, connected_workers, get_job, wait_for
+from conftest import BIN, EXAMPLES, cli, connected_workers, get_job, wait_for
 from raw_session import INVERTED_PENDULUM, RawSession
-
-from stirl_worker.proto.stirl.v1 import jobs_pb2, worker_pb2
+from stirl.v1 import jobs_pb2
+from stirl_worker.proto.stirl.v1 import worker_pb2
 
 SPEC = EXAMPLES / "sac" / "inverted_pendulum.toml"
 
@@ -86,3 +89,35 @@ def test_bad_batches_are_refused_and_the_job_goes_on(server, start_worker, tmp_p
         assert server.alive()
     finally:
         rogue.close()
+
+
+def test_output_into_a_closed_pipe_ends_quietly(server):
+    """`stirl list | head -1`: the reader is gone before the table is written."""
+    for _ in range(3):
+        cli(server, "submit", str(SPEC))
+    env = dict(os.environ, **server.client_env())
+    proc = subprocess.Popen([str(BIN / "stirl"), "list"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=env)
+    proc.stdout.close()
+    stderr = proc.stderr.read().decode()
+    assert proc.wait(timeout=60) == 141, stderr
+    assert stderr == "", stderr
+
+
+def test_collect_from_a_job_without_an_evaluated_checkpoint_names_the_field(server, tmp_path):
+    source = cli(server, "submit", str(SPEC)).stdout.strip()  # no worker: it never evaluates
+    spec = tmp_path / "collect.toml"
+    spec.write_text((EXAMPLES / "collect" / "point_maze.toml").read_text().replace("EXPERT_JOB_ID", source))
+    out = cli(server, "submit", str(spec))
+    assert out.returncode == 1
+    assert out.stderr.strip() == f"error: invalid job spec: collect.job: job `{source}` has no evaluated checkpoint yet", out.stderr
+
+
+def test_a_job_for_an_env_no_worker_has_says_why_it_waits_then_fails(server, start_worker, tmp_path):
+    spec = tmp_path / "unknown_env.toml"
+    spec.write_text(SPEC.read_text().replace('env = "InvertedPendulum-v5"', 'env = "NoSuchEnv-v0"'))
+    job_id = cli(server, "submit", str(spec)).stdout.strip()  # no worker yet: accepted
+    wait_for(lambda: get_job(server, job_id).reason == "waiting for a worker that can make `NoSuchEnv-v0`", 30, "the waiting reason")
+    start_worker("w0")
+    wait_for(lambda: get_job(server, job_id).state == jobs_pb2.JOB_STATE_FAILED, 60, "the job to fail")
+    assert get_job(server, job_id).reason == "no connected worker can make `NoSuchEnv-v0`; start a worker that has it, then submit again"
+    assert server.alive()

@@ -25,7 +25,7 @@ from conftest import EXAMPLES, cli, connected_workers, get_job, read_jsonl, wait
 from point_maze_eval import best_on_fresh_seeds, final_evaluation
 from test_irl_pipeline import submit
 
-from stirl_worker.proto.stirl.v1 import jobs_pb2
+from stirl.v1 import jobs_pb2
 
 IRL_EXAMPLE = EXAMPLES / "irl" / "point_maze_st_irl.toml"
 DEMONSTRATION = EXAMPLES / "demo" / "point_maze_expert.npz"

@@ -46,7 +46,7 @@ def test_import_checks_width_nan_and_emptiness_and_stores_nothing_on_error(serve
         (empty, "stirl/PointMaze-v0", "invalid dataset: dataset is empty: `obs` holds no values"),
         (short_returns, "stirl/PointMaze-v0", "invalid dataset: dataset array `returns` has the wrong shape: 1 values for 2 episodes of `obs`"),
         (nan_returns, "stirl/PointMaze-v0", "invalid dataset: dataset array `returns` has the wrong shape: episode 1's return is NaN or inf"),
-        (good, "NoSuchEnv-v0", "env: no connected worker can make `NoSuchEnv-v0`"),
+        (good, "NoSuchEnv-v0", "invalid dataset: env: no connected worker can make `NoSuchEnv-v0`"),
     ]:
         out = cli(server, "datasets", "import", str(path), "--env", env)
         assert out.returncode == 1 and message in out.stderr, out.stderr

@@ -24,7 +24,7 @@ import grpc
 import pytest
 from conftest import BIN, EXAMPLES, ROOT, Server, Worker, _venv_bin, cli, connected_workers, wait_final, wait_for
 
-from stirl_worker.proto.stirl.v1 import jobs_pb2, jobs_pb2_grpc
+from stirl.v1 import jobs_pb2, jobs_pb2_grpc
 
 pytest.importorskip("yaml", reason="PyYAML comes with deploy/validate.sh's tools (scripts/test.sh runs it)")
 sys.path.insert(0, str(ROOT / "deploy"))

@@ -26,7 +26,8 @@ import pytest
 from conftest import FINAL, Server, Worker, cli, connected_workers, get_job, metric_value, read_jsonl, wait_final, wait_for
 from raw_session import POINT_MAZE, MiB, RawSession
 
-from stirl_worker.proto.stirl.v1 import jobs_pb2, worker_pb2
+from stirl.v1 import jobs_pb2
+from stirl_worker.proto.stirl.v1 import worker_pb2
 
 # PointMaze is cheap to step; obs (x, y, vx, vy), 2 actions, 100-step episodes.
 ENV, OBS_DIM, ACT_DIM, EPISODE_STEPS = POINT_MAZE.env_id, POINT_MAZE.obs_dim, POINT_MAZE.act_dim, POINT_MAZE.max_episode_steps

@@ -15,7 +15,7 @@ import re
 
 from conftest import EXAMPLES, cli, connected_workers, wait_final, wait_for
 
-from stirl_worker.proto.stirl.v1 import jobs_pb2
+from stirl.v1 import jobs_pb2
 
 
 def submit(server, path) -> str:

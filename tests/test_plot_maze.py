@@ -15,7 +15,7 @@ from test_analysis import TINY_SAC, png_size, tiny_irl_spec
 from test_irl_pipeline import collect_dataset, submit
 
 from stirl_worker.envs_custom.layouts import MAZE_VARIANTS
-from stirl_worker.proto.stirl.v1 import jobs_pb2
+from stirl.v1 import jobs_pb2
 
 MAZE_PNG = (1000, 840)
 

@@ -8,7 +8,7 @@ import json
 
 from conftest import EXAMPLES, cli, connected_workers, get_job, metric_value, read_jsonl, wait_final, wait_for
 
-from stirl_worker.proto.stirl.v1 import jobs_pb2
+from stirl.v1 import jobs_pb2
 
 SPEC = EXAMPLES / "sac" / "inverted_pendulum.toml"
 # The example's budget; the acceptance bar is a deterministic eval return >= 900 (max 1000).

@@ -222,6 +222,7 @@ const IMPORT_LIMIT: u64 = 15 << 20;
 static GLOBAL: tikv_jemallocator::Jemalloc = tikv_jemallocator::Jemalloc;
 
 fn main() {
+    exit_quietly_on_a_closed_pipe();
     let cli = Cli::parse();
     // The server logs at info; the other commands show their own progress, and
     // embedded mode keeps the server's log to warnings so the progress bar stays readable.
@@ -236,6 +237,20 @@ fn main() {
     }
 }
 
+/// Output into a closed pipe (`stirl list | head -1`) ends the process quietly with
+/// status 141 (128 + SIGPIPE), as any Unix filter ends, instead of a panic message:
+/// Rust ignores SIGPIPE, so `println!` sees EPIPE and panics.
+fn exit_quietly_on_a_closed_pipe() {
+    let default = std::panic::take_hook();
+    std::panic::set_hook(Box::new(move |info| {
+        let message = info.payload().downcast_ref::<String>().map_or("", String::as_str);
+        if message.contains("Broken pipe") {
+            std::process::exit(141);
+        }
+        default(info);
+    }));
+}
+
 /// `stirl demo` and `stirl study`: the same run, with their own budgets.
 async fn run_study(study: StudyArgs, seeds: u32, irl_iterations: Option<u32>, transfer_steps: Option<u64>, data_dir: &std::path::Path) -> anyhow::Result<i32> {
     let output_dir = study.output_dir.unwrap_or_else(|| data_dir.join("report"));
@@ -244,7 +259,11 @@ async fn run_study(study: StudyArgs, seeds: u32, irl_iterations: Option<u32>, tr
 }
 
 fn exit_code(job: &Job) -> i32 {
-    if state_name(job) == "succeeded" { 0 } else { 1 }
+    if state_name(job) == "succeeded" {
+        0
+    } else {
+        1
+    }
 }
 
 async fn run(cli: Cli) -> anyhow::Result<i32> {
@@ -256,7 +275,9 @@ async fn run(cli: Cli) -> anyhow::Result<i32> {
             Ok(0)
         }
         Cmd::Run { spec, local, data_dir } => run_embedded(&spec, &local, &data_dir).await,
-        Cmd::Demo { study, seeds, irl_iterations, transfer_steps, data_dir } => run_study(study, seeds, Some(irl_iterations), Some(transfer_steps), &data_dir).await,
+        Cmd::Demo { study, seeds, irl_iterations, transfer_steps, data_dir } => {
+            run_study(study, seeds, Some(irl_iterations), Some(transfer_steps), &data_dir).await
+        }
         Cmd::Study { study, seeds, irl_iterations, transfer_steps, data_dir } => run_study(study, seeds, irl_iterations, transfer_steps, &data_dir).await,
         Cmd::Submit { spec, watch } => {
             let spec = read_spec(&spec)?;

@@ -78,6 +78,7 @@ mod spec_fuzz {
         Source,
         Optimizer,
         Bound,
+        Floats,
     }
 
     /// Every key of the TOML job spec: (section, key, type).
@@ -140,6 +141,10 @@ mod spec_fuzz {
         ("reward", "checkpoint", Ty::Text),
         ("reward", "bound", Ty::Bound),
         ("reward", "inputs", Ty::Hidden),
+        ("reward", "background_low", Ty::Floats),
+        ("reward", "background_high", Ty::Floats),
+        ("reward", "background_weight", Ty::F64),
+        ("reward", "background_states", Ty::U32),
         ("collect", "job", Ty::Text),
         ("collect", "checkpoint", Ty::Text),
         ("collect", "episodes", Ty::U32),
@@ -188,14 +193,63 @@ mod spec_fuzz {
 
     /// Integers on and around the limits: u32/u64/i64 edges and beyond.
     fn edge_int() -> BoxedStrategy<String> {
-        select(&["0", "-1", "1", "4294967295", "4294967296", "9223372036854775807", "9223372036854775808", "18446744073709551615", "-9223372036854775808", "100000", "100001", "4096", "4097", "1_000", "0x10", "0o7", "0b1", "+5"][..])
-            .prop_map(String::from)
-            .boxed()
+        select(
+            &[
+                "0",
+                "-1",
+                "1",
+                "4294967295",
+                "4294967296",
+                "9223372036854775807",
+                "9223372036854775808",
+                "18446744073709551615",
+                "-9223372036854775808",
+                "100000",
+                "100001",
+                "4096",
+                "4097",
+                "1_000",
+                "0x10",
+                "0o7",
+                "0b1",
+                "+5",
+            ][..],
+        )
+        .prop_map(String::from)
+        .boxed()
     }
 
     fn edge_float() -> BoxedStrategy<String> {
         prop_oneof![
-            select(&["0.0", "-0.0", "1.0", "-1.0", "nan", "+nan", "-nan", "inf", "+inf", "-inf", "1e308", "1.7976931348623157e308", "5e-324", "1e400", "-1e400", "0.99", "0.999999999999", "1e-3", "3e-4", "-0.001", "1", "0", "6.02e+23", "1_000.5"][..]).prop_map(String::from),
+            select(
+                &[
+                    "0.0",
+                    "-0.0",
+                    "1.0",
+                    "-1.0",
+                    "nan",
+                    "+nan",
+                    "-nan",
+                    "inf",
+                    "+inf",
+                    "-inf",
+                    "1e308",
+                    "1.7976931348623157e308",
+                    "5e-324",
+                    "1e400",
+                    "-1e400",
+                    "0.99",
+                    "0.999999999999",
+                    "1e-3",
+                    "3e-4",
+                    "-0.001",
+                    "1",
+                    "0",
+                    "6.02e+23",
+                    "1_000.5"
+                ][..]
+            )
+            .prop_map(String::from),
             any::<f64>().prop_map(toml_float),
         ]
         .boxed()
@@ -222,6 +276,11 @@ mod spec_fuzz {
             Ty::Source => prop_oneof![4 => words(&["reward", "critic"]), 1 => words(&["", "env"])].boxed(),
             Ty::Optimizer => prop_oneof![4 => words(&["rmsprop", "adam", "sgd"]), 1 => words(&["", "lbfgs"])].boxed(),
             Ty::Bound => prop_oneof![4 => words(&["clamp", "tanh"]), 1 => words(&["", "Tanh", "sigmoid"])].boxed(),
+            Ty::Floats => prop_oneof![
+                4 => proptest::collection::vec(-2.0f64..2.0, 1..6).prop_map(|v| format!("[{}]", v.into_iter().map(toml_float).collect::<Vec<_>>().join(", "))),
+                1 => select(&["[]", "[nan]", "[inf, 0]", "[1e39]", "[\"x\"]", "0.5"][..]).prop_map(String::from),
+            ]
+            .boxed(),
         }
     }
 
@@ -231,13 +290,15 @@ mod spec_fuzz {
             edge_int(),
             any::<i64>().prop_map(|v| v.to_string()),
             edge_float(),
-            select(&["true", "false", "1979-05-27T07:32:00Z", "1979-05-27", "07:32:00", "''", "'''multi\nline'''", "\"\"\"x\ny\"\"\""][..]).prop_map(String::from),
+            select(&["true", "false", "1979-05-27T07:32:00Z", "1979-05-27", "07:32:00", "''", "'''multi\nline'''", "\"\"\"x\ny\"\"\""][..])
+                .prop_map(String::from),
             any::<String>().prop_map(|s| toml_str(&s)),
         ];
         let nested = leaf.prop_recursive(4, 32, 6, |inner| {
             prop_oneof![
                 proptest::collection::vec(inner.clone(), 0..6).prop_map(|v| format!("[{}]", v.join(", "))),
-                proptest::collection::vec(("[a-z_]{1,6}", inner), 0..4).prop_map(|kv| format!("{{{}}}", kv.iter().map(|(k, v)| format!("{k} = {v}")).collect::<Vec<_>>().join(", "))),
+                proptest::collection::vec(("[a-z_]{1,6}", inner), 0..4)
+                    .prop_map(|kv| format!("{{{}}}", kv.iter().map(|(k, v)| format!("{k} = {v}")).collect::<Vec<_>>().join(", "))),
             ]
         });
         prop_oneof![
@@ -261,8 +322,16 @@ mod spec_fuzz {
         (0..FIELDS.len(), 0u32..100, 0u32..100, any::<bool>()).prop_flat_map(|(i, value_roll, place_roll, dotted)| {
             let (section, key, ty) = FIELDS[i];
             let value = if value_roll < 88 { plausible(ty) } else { wild() };
-            let key: BoxedStrategy<String> = if place_roll < 97 { Just(key.to_string()).boxed() } else { prop_oneof![Just(key.to_uppercase()), "[a-z_]{1,12}", any::<String>().prop_map(|s| toml_str(&s))].boxed() };
-            let section: BoxedStrategy<String> = if place_roll < 94 { Just(section.to_string()).boxed() } else { prop_oneof![select(SECTIONS).prop_map(String::from), Just(String::new()), "[a-z]{1,8}", Just("sac.extra".to_string())].boxed() };
+            let key: BoxedStrategy<String> = if place_roll < 97 {
+                Just(key.to_string()).boxed()
+            } else {
+                prop_oneof![Just(key.to_uppercase()), "[a-z_]{1,12}", any::<String>().prop_map(|s| toml_str(&s))].boxed()
+            };
+            let section: BoxedStrategy<String> = if place_roll < 94 {
+                Just(section.to_string()).boxed()
+            } else {
+                prop_oneof![select(SECTIONS).prop_map(String::from), Just(String::new()), "[a-z]{1,8}", Just("sac.extra".to_string())].boxed()
+            };
             (section, key, value).prop_map(move |(section, key, value)| Entry { section, key, value, dotted: dotted && place_roll % 3 == 0 })
         })
     }
@@ -305,7 +374,10 @@ mod spec_fuzz {
     /// A spec that starts out valid for its kind, plus random entries.
     pub fn doc() -> impl Strategy<Value = Doc> {
         let base = select(&["rl", "rl", "irl", "collect"][..]).prop_map(|kind| {
-            let mut e = vec![Entry { section: String::new(), key: "kind".into(), value: toml_str(kind), dotted: false }, Entry { section: String::new(), key: "env".into(), value: toml_str("Hopper-v5"), dotted: false }];
+            let mut e = vec![
+                Entry { section: String::new(), key: "kind".into(), value: toml_str(kind), dotted: false },
+                Entry { section: String::new(), key: "env".into(), value: toml_str("Hopper-v5"), dotted: false },
+            ];
             match kind {
                 "irl" => e.push(Entry { section: String::new(), key: "dataset".into(), value: toml_str("d-1"), dotted: false }),
                 "collect" => e.push(Entry { section: "collect".into(), key: "job".into(), value: toml_str("j-1"), dotted: false }),
@@ -332,7 +404,8 @@ mod spec_fuzz {
 
     pub fn damage() -> impl Strategy<Value = Damage> {
         prop_oneof![
-            (any::<usize>(), prop_oneof![select(&['[', ']', '=', '"', '\'', '\n', '.', ',', '{', '}', '#', '\\', '\0', 'é'][..]), any::<char>()]).prop_map(|(i, c)| Damage::Insert(i, c)),
+            (any::<usize>(), prop_oneof![select(&['[', ']', '=', '"', '\'', '\n', '.', ',', '{', '}', '#', '\\', '\0', 'é'][..]), any::<char>()])
+                .prop_map(|(i, c)| Damage::Insert(i, c)),
             (any::<usize>(), 1usize..20).prop_map(|(i, n)| Damage::Delete(i, n)),
             any::<usize>().prop_map(Damage::DuplicateLine),
             any::<usize>().prop_map(Damage::Truncate),
@@ -425,7 +498,20 @@ mod spec_fuzz {
         prop_assert_eq!(r.collect.is_some(), r.kind == JobKind::Collect);
         if let Some(i) = &r.irl {
             prop_assert!(r.horizon >= 1);
-            prop_assert!([i.expert_trajs, i.iterations, i.agent_trajs_per_iter, i.disc_iters, i.disc_batch, i.reward_steps_per_iter, i.eval_every, i.reward_hidden, i.critic.blocks, i.critic.hidden].iter().all(|&v| v >= 1));
+            prop_assert!([
+                i.expert_trajs,
+                i.iterations,
+                i.agent_trajs_per_iter,
+                i.disc_iters,
+                i.disc_batch,
+                i.reward_steps_per_iter,
+                i.eval_every,
+                i.reward_hidden,
+                i.critic.blocks,
+                i.critic.hidden
+            ]
+            .iter()
+            .all(|&v| v >= 1));
             prop_assert!(i.sac_steps_per_iter >= 1);
             prop_assert!(pos(i.reward_lr) && pos(i.critic.lr) && pos(i.critic.clip));
             let nonneg = |v: f64| v.is_finite() && v >= 0.0;
@@ -527,7 +613,11 @@ fn spec_fuzz_covers_every_spec_key() {
 fn fuzz_spec_arbitrary_text() {
     let known = spec_fuzz::known();
     let stats = spec_fuzz::Stats { parsed: AtomicU64::new(0), resolved: AtomicU64::new(0) };
-    let text = prop_oneof![any::<String>(), proptest::collection::vec(any::<u8>(), 0..400).prop_map(|b| String::from_utf8_lossy(&b).into_owned()), "[a-z_\\[\\]=\" .\n0-9{},]{0,200}",];
+    let text = prop_oneof![
+        any::<String>(),
+        proptest::collection::vec(any::<u8>(), 0..400).prop_map(|b| String::from_utf8_lossy(&b).into_owned()),
+        "[a-z_\\[\\]=\" .\n0-9{},]{0,200}",
+    ];
     check("spec/arbitrary-text", 2_000, text, &[("parsed", &stats.parsed), ("resolved", &stats.resolved)], |t| spec_fuzz::run_text(&t, &known, &stats));
 }
 
@@ -599,7 +689,15 @@ mod batch_fuzz {
     }
 
     pub fn non_finite() -> BoxedStrategy<f32> {
-        prop_oneof![Just(f32::NAN), Just(-f32::NAN), Just(f32::INFINITY), Just(f32::NEG_INFINITY), (0x7f80_0001u32..=0x7fff_ffff).prop_map(f32::from_bits), (0xff80_0001u32..=0xffff_ffff).prop_map(f32::from_bits)].boxed()
+        prop_oneof![
+            Just(f32::NAN),
+            Just(-f32::NAN),
+            Just(f32::INFINITY),
+            Just(f32::NEG_INFINITY),
+            (0x7f80_0001u32..=0x7fff_ffff).prop_map(f32::from_bits),
+            (0xff80_0001u32..=0xffff_ffff).prop_map(f32::from_bits)
+        ]
+        .boxed()
     }
 
     fn floats(len: usize, s: BoxedStrategy<f32>) -> impl Strategy<Value = Vec<f32>> {
@@ -819,7 +917,10 @@ mod batch_fuzz {
                 prop_assert_eq!(bits(&d.actions), bits(&floats_of(&b.actions)));
                 prop_assert_eq!(bits(&d.rewards), bits(&floats_of(&b.rewards)));
                 prop_assert_eq!(d.terminated, b.terminated.iter().map(|&t| if t != 0 { 1.0 } else { 0.0 }).collect::<Vec<f32>>());
-                prop_assert_eq!(d.episode_returns.iter().map(|r| r.to_bits()).collect::<Vec<_>>(), b.episode_returns.iter().map(|r| r.to_bits()).collect::<Vec<_>>());
+                prop_assert_eq!(
+                    d.episode_returns.iter().map(|r| r.to_bits()).collect::<Vec<_>>(),
+                    b.episode_returns.iter().map(|r| r.to_bits()).collect::<Vec<_>>()
+                );
                 prop_assert_eq!(&d.episode_lengths, &b.episode_lengths);
                 Ok(true)
             }
@@ -835,14 +936,36 @@ mod batch_fuzz {
     pub fn good_trajectory() -> impl Strategy<Value = (Trajectory, EnvInfo, u32)> {
         (1u32..6, 1u32..4, 0u32..30).prop_flat_map(|(od, ad, steps)| {
             let (o, a, t) = (od as usize, ad as usize, steps as usize);
-            (floats((t + 1) * o, finite()), floats(t * a, action()), floats(t, finite()), 0..=steps, prop_oneof![-1e6f64..1e6, any::<f64>().prop_filter("finite", |v| v.is_finite())], proptest::option::of(any::<bool>()), any::<u64>()).prop_map(
-                move |(obs, actions, rewards, length, episode_return, success, policy_version)| {
+            (
+                floats((t + 1) * o, finite()),
+                floats(t * a, action()),
+                floats(t, finite()),
+                0..=steps,
+                prop_oneof![-1e6f64..1e6, any::<f64>().prop_filter("finite", |v| v.is_finite())],
+                proptest::option::of(any::<bool>()),
+                any::<u64>(),
+            )
+                .prop_map(move |(obs, actions, rewards, length, episode_return, success, policy_version)| {
                     // Absorbing from the termination on, as the worker writes it.
                     let terminated = (0..steps).map(|i| u8::from(length < steps && i + 1 >= length)).collect();
-                    let t = Trajectory { task_id: 3, job_id: "j-1".into(), policy_version, episode: 0, obs_dim: od, act_dim: ad, steps, obs: le(&obs), actions: le(&actions), rewards: le(&rewards), terminated, length, episode_return, success };
+                    let t = Trajectory {
+                        task_id: 3,
+                        job_id: "j-1".into(),
+                        policy_version,
+                        episode: 0,
+                        obs_dim: od,
+                        act_dim: ad,
+                        steps,
+                        obs: le(&obs),
+                        actions: le(&actions),
+                        rewards: le(&rewards),
+                        terminated,
+                        length,
+                        episode_return,
+                        success,
+                    };
                     (t, EnvInfo { obs_dim: od, act_dim: ad, max_episode_steps: 0 }, steps)
-                },
-            )
+                })
         })
     }
 
@@ -875,7 +998,10 @@ mod batch_fuzz {
                 prop_assert_eq!(bits(&e.actions), bits(&floats_of(&t.actions)));
                 prop_assert_eq!(bits(&e.rewards), bits(&floats_of(&t.rewards)));
                 prop_assert_eq!(&e.terminated, &t.terminated);
-                prop_assert_eq!((e.length, e.episode_return.to_bits(), e.success, e.policy_version), (t.length, t.episode_return.to_bits(), t.success, t.policy_version));
+                prop_assert_eq!(
+                    (e.length, e.episode_return.to_bits(), e.success, e.policy_version),
+                    (t.length, t.episode_return.to_bits(), t.success, t.policy_version)
+                );
                 Ok(true)
             }
             Err(err) => {
@@ -989,7 +1115,18 @@ fn fuzz_trajectory() {
     let huge = prop_oneof![Just(u32::MAX), Just(u32::MAX - 1), Just(1u32 << 31), Just(1u32 << 30), 0u32..100];
     let wild = (huge.clone(), huge.clone(), huge, proptest::collection::vec(any::<u8>(), 0..64), any::<u32>(), any::<f64>())
         .prop_map(|(steps, od, ad, bytes, length, ret)| {
-            let t = stirl_proto::v1::Trajectory { steps, obs_dim: od, act_dim: ad, obs: bytes.clone(), actions: bytes.clone(), rewards: bytes.clone(), terminated: bytes, length, episode_return: ret, ..Default::default() };
+            let t = stirl_proto::v1::Trajectory {
+                steps,
+                obs_dim: od,
+                act_dim: ad,
+                obs: bytes.clone(),
+                actions: bytes.clone(),
+                rewards: bytes.clone(),
+                terminated: bytes,
+                length,
+                episode_return: ret,
+                ..Default::default()
+            };
             ((t, EnvInfo { obs_dim: od, act_dim: ad, max_episode_steps: 0 }, steps), Vec::new())
         })
         .boxed();
@@ -1138,7 +1275,13 @@ mod dataset_fuzz {
     pub fn npy_file(obs_dim: usize) -> impl Strategy<Value = Npy> {
         let shape = prop_oneof![8 => proptest::collection::vec(dim(), 3), 1 => proptest::collection::vec(dim(), 0..6)];
         let shape = prop_oneof![3 => (1u64..5, 1u64..5).prop_map(move |(n, t)| vec![n, t, obs_dim as u64]), 2 => shape];
-        (shape, prop_oneof![6 => select(&DTYPES[..4]), 1 => select(DTYPES)], any::<bool>(), prop_oneof![8 => Just(0i64), 1 => -9i64..9], prop_oneof![4 => Just(1u8), 1 => Just(2u8), 1 => Just(3u8)])
+        (
+            shape,
+            prop_oneof![6 => select(&DTYPES[..4]), 1 => select(DTYPES)],
+            any::<bool>(),
+            prop_oneof![8 => Just(0i64), 1 => -9i64..9],
+            prop_oneof![4 => Just(1u8), 1 => Just(2u8), 1 => Just(3u8)],
+        )
             .prop_flat_map(move |(shape, descr, fortran, extra, version)| {
                 let count = shape.iter().try_fold(1u64, |a, &d| a.checked_mul(d)).filter(|&c| c <= 256).unwrap_or(0) as usize;
                 (Just((shape, descr, fortran, extra, version)), proptest::collection::vec(value(), count))
@@ -1182,7 +1325,14 @@ mod dataset_fuzz {
                 }
                 let bytes = npy(descr, fortran, &shape, &payload, version);
                 let as_f32: Vec<f32> = values.iter().map(|&v| v as f32).collect();
-                let well_formed = float.is_some() && small && extra == 0 && shape.len() == 3 && shape[0] > 0 && shape[1] > 0 && shape[2] as usize == obs_dim && as_f32.iter().all(|v| v.is_finite());
+                let well_formed = float.is_some()
+                    && small
+                    && extra == 0
+                    && shape.len() == 3
+                    && shape[0] > 0
+                    && shape[1] > 0
+                    && shape[2] as usize == obs_dim
+                    && as_f32.iter().all(|v| v.is_finite());
                 let expect = well_formed.then(|| ((shape[0] as usize, shape[1] as usize, shape[2] as usize), as_f32));
                 Npy { bytes, expect }
             })
@@ -1223,7 +1373,8 @@ mod dataset_fuzz {
 
 /// The file names in `dir`, sorted.
 fn listing(dir: &std::path::Path) -> Vec<String> {
-    let mut v: Vec<String> = std::fs::read_dir(dir).map(|r| r.filter_map(|e| e.ok()).map(|e| e.file_name().to_string_lossy().into_owned()).collect()).unwrap_or_default();
+    let mut v: Vec<String> =
+        std::fs::read_dir(dir).map(|r| r.filter_map(|e| e.ok()).map(|e| e.file_name().to_string_lossy().into_owned()).collect()).unwrap_or_default();
     v.sort();
     v
 }
@@ -1234,16 +1385,27 @@ fn fuzz_dataset_import() {
     use stirl_server::jobs::runtime::EnvInfo;
     use stirl_server::jobs::service::{Service, ServiceConfig};
     let data = tempfile::tempdir().unwrap();
-    let service = Service::open(ServiceConfig { data_dir: data.path().to_path_buf(), heartbeat: std::time::Duration::from_secs(1), lease: std::time::Duration::from_secs(5), max_message_bytes: 4 << 20 }).unwrap();
+    let service = Service::open(ServiceConfig {
+        data_dir: data.path().to_path_buf(),
+        heartbeat: std::time::Duration::from_secs(1),
+        lease: std::time::Duration::from_secs(5),
+        max_message_bytes: 4 << 20,
+    })
+    .unwrap();
     let dir = data.path().join("datasets");
     let (accepted, refused) = (AtomicU64::new(0), AtomicU64::new(0));
     // (file name, bytes, expected) for obs_dim 1..4.
     let files = (1usize..4).prop_flat_map(|obs_dim| {
         let npy = npy_file(obs_dim).prop_map(|f| ("x.npy".to_string(), f));
         let npz = npz_file(obs_dim).prop_map(|f| ("x.npz".to_string(), f));
-        let damaged = (prop_oneof![npy_file(obs_dim).prop_map(|f| ("x.npy".to_string(), f)), npz_file(obs_dim).prop_map(|f| ("x.npz".to_string(), f))], any::<usize>(), 1u8..=255)
+        let damaged = (
+            prop_oneof![npy_file(obs_dim).prop_map(|f| ("x.npy".to_string(), f)), npz_file(obs_dim).prop_map(|f| ("x.npz".to_string(), f))],
+            any::<usize>(),
+            1u8..=255,
+        )
             .prop_map(|((name, f), at, x)| (name, Npy { bytes: damage(f.bytes, at, x), expect: None }));
-        let junk = (select(&["x.npy", "x.npz", "x.txt", "x", ".npy"][..]), proptest::collection::vec(any::<u8>(), 1..300)).prop_map(|(n, b)| (n.to_string(), Npy { bytes: b, expect: None }));
+        let junk = (select(&["x.npy", "x.npz", "x.txt", "x", ".npy"][..]), proptest::collection::vec(any::<u8>(), 1..300))
+            .prop_map(|(n, b)| (n.to_string(), Npy { bytes: b, expect: None }));
         (Just(obs_dim), prop_oneof![4 => npy, 3 => npz, 1 => damaged, 1 => junk])
     });
     check("dataset/import", 1_500, files, &[("accepted", &accepted), ("refused", &refused)], |(obs_dim, (name, file))| {
@@ -1257,7 +1419,8 @@ fn fuzz_dataset_import() {
                 bump(&accepted);
                 // Damaged files may still be well-formed; only the generated ones know their values.
                 let damaged_or_junk = file.expect.is_none();
-                let states = stirl_server::store::dataset::read_states(&dir, &meta).map_err(|e| TestCaseError::fail(format!("stored dataset unreadable: {e}")))?;
+                let states =
+                    stirl_server::store::dataset::read_states(&dir, &meta).map_err(|e| TestCaseError::fail(format!("stored dataset unreadable: {e}")))?;
                 let mut want_files = before.clone();
                 want_files.extend([format!("{}.json", meta.id), format!("{}.npz", meta.id)]);
                 want_files.sort();

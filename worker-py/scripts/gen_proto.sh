@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
-# Regenerates the Python gRPC stubs for ../proto/stirl/v1/{worker,jobs}.proto into
-# src/stirl_worker/proto (or into the folder given as $1).
+# Regenerates the Python gRPC stubs for ../proto/stirl/v1/worker.proto into
+# src/stirl_worker/proto (or into the folder given as $1). The worker speaks only
+# WorkerService; the JobService stubs live in the client package (client-py).
 #
 # Generator: grpcio-tools 1.86.0 (bundles protoc for protobuf Python 7.35.1; the stubs
 # need protobuf runtime >= 7.35.1, < 8). Use the same version, or the drift test fails.
@@ -31,7 +32,7 @@ rm -rf "$out/stirl"
     --python_out="$out" \
     --pyi_out="$out" \
     --grpc_python_out="$out" \
-    stirl/v1/worker.proto stirl/v1/jobs.proto
+    stirl/v1/worker.proto
 
 "$PYTHON" - "$out" <<'PY'
 import pathlib

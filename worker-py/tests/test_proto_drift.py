@@ -40,7 +40,7 @@ def test_checked_in_stubs_match_the_protos(tmp_path):
 
 
 def test_stubs_import_as_a_package():
-    from stirl_worker.proto.stirl.v1 import jobs_pb2, jobs_pb2_grpc, worker_pb2, worker_pb2_grpc
+    from stirl_worker.proto.stirl.v1 import worker_pb2, worker_pb2_grpc
 
-    assert worker_pb2_grpc.WorkerServiceStub and jobs_pb2_grpc.JobServiceStub
-    assert worker_pb2.DESCRIPTOR.package == jobs_pb2.DESCRIPTOR.package == "stirl.v1"
+    assert worker_pb2_grpc.WorkerServiceStub
+    assert worker_pb2.DESCRIPTOR.package == "stirl.v1"

@@ -36,14 +36,17 @@ type Stream<T> = Pin<Box<dyn tokio_stream::Stream<Item = Result<T, Status>> + Se
 
 /// Whether the job has ended (succeeded, failed or cancelled).
 pub fn is_final(job: &Job) -> bool {
-    matches!(stirl_proto::v1::JobState::try_from(job.state), Ok(stirl_proto::v1::JobState::Succeeded | stirl_proto::v1::JobState::Failed | stirl_proto::v1::JobState::Cancelled))
+    matches!(
+        stirl_proto::v1::JobState::try_from(job.state),
+        Ok(stirl_proto::v1::JobState::Succeeded | stirl_proto::v1::JobState::Failed | stirl_proto::v1::JobState::Cancelled)
+    )
 }
 
 impl JobApi {
     /// The env's shapes, from a connected worker (at most 30 s). An env the worker
     /// cannot make is INVALID_ARGUMENT, prefixed with `what`.
-    async fn describe(&self, env: &str, what: &str) -> Result<crate::jobs::runtime::EnvInfo, Status> {
-        let probe = self.service.probe_env(env)?;
+    async fn describe(&self, env: &str, what: &'static str) -> Result<crate::jobs::runtime::EnvInfo, Status> {
+        let probe = self.service.probe_env(env, what)?;
         tokio::time::timeout(std::time::Duration::from_secs(30), probe)
             .await
             .map_err(|_| Status::unavailable(format!("cannot check env `{env}`: no worker answered within 30 s")))?

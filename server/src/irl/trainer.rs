@@ -7,7 +7,7 @@ use super::discriminator::bce_loss;
 use super::nets::{ResNet, RewardNet, OUTPUT_CLAMP};
 use super::obs_norm::{maybe_apply, ObsNorm};
 use super::wasserstein::{clip_weights, critic_loss, gradient_penalty};
-use crate::jobs::spec::{Algorithm, Constraint, IrlSettings, RewardSource};
+use crate::jobs::spec::{Algorithm, Background, Constraint, IrlSettings, RewardSource};
 use crate::learn::optim::{copy_named, OptimConfig, Optimizer, Rule};
 use crate::metrics::timing::timed;
 use crate::store::checkpoint::ObsNormStats;
@@ -23,6 +23,8 @@ pub struct IrlLosses {
     /// Critic or discriminator loss of the last fitting step.
     pub critic: Option<f64>,
     pub reward: f64,
+    /// Mean `r_θ` over the last step's background states, when they are on.
+    pub background: Option<f64>,
 }
 
 /// Wall-clock seconds of one `iterate`: the critic fit (with `W_est`), then the reward steps.
@@ -113,7 +115,7 @@ impl IrlTrainer {
         });
         let ((), reward_s) = timed(|| {
             for _ in 0..self.settings.reward_steps_per_iter {
-                losses.reward = self.reward_step(&agent, rng);
+                (losses.reward, losses.background) = self.reward_step(&agent, rng);
             }
         });
         (losses, IrlTimes { critic_s, reward_s })
@@ -167,11 +169,17 @@ impl IrlTrainer {
         Tensor::cat(&[agent, &expert], 0)
     }
 
-    fn reward_step(&mut self, agent: &Tensor, rng: &mut impl Rng) -> f64 {
-        let loss = match self.settings.algorithm {
+    /// Background states, normalised like the agent's.
+    fn background_states(&self, b: &Background, rng: &mut impl Rng) -> Tensor {
+        maybe_apply(self.norm.as_ref(), &draw_background(b, rng).to_device(self.device))
+    }
+
+    /// One reward step; returns the loss and, with background states, their mean reward.
+    fn reward_step(&mut self, agent: &Tensor, rng: &mut impl Rng) -> (f64, Option<f64>) {
+        let (mut loss, spread) = match self.settings.algorithm {
             Algorithm::MaxEntIrl => {
                 let horizon = agent.size()[1];
-                maxent_loss(&self.reward.forward(&agent.flatten(0, 1)), &self.reward.forward(&self.flat_expert()), horizon)
+                (maxent_loss(&self.reward.forward(&agent.flatten(0, 1)), &self.reward.forward(&self.flat_expert()), horizon), None)
             }
             algorithm => {
                 let states = self.covariance_sample(agent, rng);
@@ -180,11 +188,17 @@ impl IrlTrainer {
                     (Algorithm::FIrl, Some(d)) => d.h(&scores),
                     _ => scores,
                 };
-                covariance_loss(&h, &self.reward.forward(&states))
+                (covariance_loss(&h, &self.reward.forward(&states)), Some(per_state_spread(&h)))
             }
         };
+        let mut background = None;
+        if let (Some(b), Some(spread)) = (self.settings.reward_background.clone(), spread) {
+            let r = self.reward.forward(&self.background_states(&b, rng));
+            background = Some(f64::try_from(r.mean(Kind::Float)).unwrap_or(f64::NAN));
+            loss = loss + background_penalty(&r, b.weight * spread);
+        }
         self.reward_opt.minimize(&loss);
-        f64::try_from(&loss).unwrap_or(f64::NAN)
+        (f64::try_from(&loss).unwrap_or(f64::NAN), background)
     }
 
     /// Reward net, critic and their optimiser state, by name, for checkpoints.
@@ -216,6 +230,29 @@ impl IrlTrainer {
     }
 }
 
+/// `b.states` states drawn uniformly from the box `[b.low, b.high]`, `[n, d]`.
+fn draw_background(b: &Background, rng: &mut impl Rng) -> Tensor {
+    let d = b.low.len();
+    let u: Vec<f32> = (0..b.states as usize * d).map(|k| b.low[k % d] + rng.random::<f32>() * (b.high[k % d] - b.low[k % d])).collect();
+    Tensor::from_slice(&u).view([b.states as i64, d as i64])
+}
+
+/// `weight · mean r_θ(u)²` over the background states' rewards: a prior that
+/// `r_θ` is 0 where no data says otherwise (docs/algorithms.md, "Background states").
+fn background_penalty(rewards: &Tensor, weight: f64) -> Tensor {
+    rewards.square().mean(Kind::Float) * weight
+}
+
+/// The spread of `h` between trajectories, per state: `std_i(Σ_t h_it) / T`.
+/// The covariance loss pulls on `r_θ` in proportion to it, and a weight-clipped
+/// critic's scale is arbitrary (it follows `critic.clip`), so the background
+/// penalty is scaled by it to keep `reward.background_weight` meaningful.
+fn per_state_spread(h: &Tensor) -> f64 {
+    let horizon = h.size()[1] as f64;
+    let sums = h.sum_dim_intlist(1, false, Kind::Float);
+    f64::try_from(sums.std(false)).unwrap_or(0.0) / horizon
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -225,6 +262,47 @@ mod tests {
     fn settings(extra: &str) -> IrlSettings {
         let text = format!("kind = \"irl\"\nenv = \"stirl/PointMaze-v0\"\ndataset = \"d\"\nhorizon = 3\n[irl]\ndisc_iters = 2\ndisc_batch = 4\n{extra}");
         resolve(&parse_toml(&text).unwrap(), None).unwrap().irl.unwrap()
+    }
+
+    #[test]
+    fn background_penalty_and_spread_match_hand_values() {
+        // weight 2 · mean(1, 4, 9) = 28/3.
+        let r = Tensor::from_slice(&[1.0f32, -2.0, 3.0]);
+        assert!((f64::try_from(background_penalty(&r, 2.0)).unwrap() - 28.0 / 3.0).abs() < 1e-5);
+        // Trajectory sums 3 and 8: population std 2.5, over T = 2 states.
+        let h = Tensor::from_slice(&[1.0f32, 2.0, 3.0, 5.0]).view([2, 2]);
+        assert!((per_state_spread(&h) - 1.25).abs() < 1e-6);
+    }
+
+    /// Expert states at s = +1 and agent states at s = -1 say nothing about s = ±3.
+    /// Without background states the covariance loss tilts `r_θ` and the
+    /// extrapolation at s = +3 runs past the expert's own reward; with them,
+    /// `r_θ(±3)` stays near 0 while the expert still scores above the agent.
+    #[test]
+    fn background_states_hold_the_reward_near_zero_off_the_data() {
+        let states = Tensor::from_slice(&[1.0f32, 1.0, -1.0, -1.0]).view([4, 1, 1]).expand([4, 5, 1], false).contiguous();
+        let h = Tensor::from_slice(&[2.0f32, 2.0, -2.0, -2.0]).view([4, 1]).expand([4, 5], false);
+        let probe = Tensor::from_slice(&[1.0f32, -1.0, 3.0, -3.0]).view([4, 1]);
+        let fit = |background: Option<Background>| {
+            tch::manual_seed(0);
+            let mut rng = rand::rngs::StdRng::seed_from_u64(0);
+            let vs = nn::VarStore::new(Device::Cpu);
+            let reward = RewardNet::new(&vs.root(), 1, &crate::irl::nets::RewardShape { hidden: 16, bound: crate::irl::nets::RewardBound::Tanh, inputs: None });
+            let mut opt = Optimizer::new(&vs, OptimConfig::adam(1e-2));
+            for _ in 0..300 {
+                let mut loss = covariance_loss(&h, &reward.forward(&states));
+                if let Some(b) = &background {
+                    loss = loss + background_penalty(&reward.forward(&draw_background(b, &mut rng)), b.weight * per_state_spread(&h));
+                }
+                opt.minimize(&loss);
+            }
+            Vec::<f32>::try_from(reward.forward(&probe)).unwrap()
+        };
+        let plain = fit(None);
+        let held = fit(Some(Background { low: vec![-3.0], high: vec![3.0], weight: 1.0, states: 200 }));
+        assert!(plain[2] > plain[0], "without background the tilt runs on past the expert: {plain:?}");
+        assert!(held[0] > held[1] + 1.0, "the expert still scores above the agent: {held:?}");
+        assert!(held[2].abs() < plain[2].abs() / 2.0 && held[3].abs() < plain[3].abs() / 2.0, "held {held:?} vs plain {plain:?}");
     }
 
     /// With `normalize_obs`, the reward SAC sees and the manifest's statistics are

@@ -3,8 +3,9 @@
 //! the worker pool, makes them easy to reason about.
 
 use super::runtime::{lock, JobRuntime, Policy, RolloutKind};
-use super::spec::JobKind;
 use super::service::Service;
+use super::spec::JobKind;
+use super::state::JobState;
 use super::workers::{CollectTask, Pending, Worker, WorkerPool};
 use std::sync::atomic::Ordering;
 use std::sync::Arc;
@@ -32,21 +33,24 @@ pub fn dispatch(service: &Arc<Service>) {
     let jobs = service.active_jobs();
     let mut pool = lock(&service.pool);
     expire_leases(service, &mut pool, &jobs);
-    describe_envs(&mut pool, &jobs);
+    let unmakeable = describe_envs(&mut pool, &jobs);
     assign_collectors(&mut pool, &jobs);
     feed_collectors(&mut pool, &jobs);
     assign_rollouts(&mut pool, &jobs);
     service.metrics.workers_connected.set(pool.connected() as i64);
+    drop(pool);
+    for (id, env) in unmakeable {
+        service.finish(&id, JobState::Failed, &format!("no connected worker can make `{env}`; start a worker that has it, then submit again"));
+    }
 }
 
 fn expire_leases(service: &Service, pool: &mut WorkerPool, jobs: &[Arc<JobRuntime>]) {
     for gone in pool.expire(service.config.lease, Instant::now()) {
         let w = gone.worker;
         // Tell the session why it ends, if it still listens (a stalled worker does).
-        let _ = w.outbox.try_send(Err(tonic::Status::deadline_exceeded(format!(
-            "worker lease expired after {} ms without a heartbeat; reconnect",
-            gone.idle.as_millis()
-        ))));
+        let _ = w
+            .outbox
+            .try_send(Err(tonic::Status::deadline_exceeded(format!("worker lease expired after {} ms without a heartbeat; reconnect", gone.idle.as_millis()))));
         tracing::warn!(
             worker = %w.worker_id, incarnation = %w.incarnation,
             "worker lease expired after {} ms without a heartbeat; returning its tasks to the queue",
@@ -80,19 +84,33 @@ fn find<'a>(jobs: &'a [Arc<JobRuntime>], id: &str) -> Option<&'a Arc<JobRuntime>
     jobs.iter().find(|j| j.id == id)
 }
 
-fn describe_envs(pool: &mut WorkerPool, jobs: &[Arc<JobRuntime>]) {
+/// Asks a worker that can make each new job's env for its dimensions. A job
+/// whose env no worker can make waits while none is connected (workers may join
+/// later) and is returned, as `(job id, env)`, to be failed once some are.
+fn describe_envs(pool: &mut WorkerPool, jobs: &[Arc<JobRuntime>]) -> Vec<(String, String)> {
+    let mut unmakeable = Vec::new();
     for job in jobs.iter().filter(|j| j.env_info().is_none()) {
         if lock(&job.describing).is_some() {
             continue;
         }
         let task_id = pool.task_id();
-        let Some(w) = pool.workers.values_mut().find(|w| w.env_ids.contains(&job.spec.env)) else { continue };
+        let connected = pool.connected();
+        let Some(w) = pool.workers.values_mut().find(|w| w.env_ids.contains(&job.spec.env)) else {
+            if connected == 0 {
+                *lock(&job.waiting) = format!("waiting for a worker that can make `{}`", job.spec.env);
+            } else {
+                unmakeable.push((job.id.clone(), job.spec.env.clone()));
+            }
+            continue;
+        };
+        lock(&job.waiting).clear();
         let assign = Assign { task_id, job_id: job.id.clone(), kind: TaskKind::Describe as i32, env_id: job.spec.env.clone(), ..Default::default() };
         if w.send(Msg::Assign(assign)) {
             w.pending.insert(task_id, Pending::Describe { job_id: job.id.clone() });
             *lock(&job.describing) = Some(task_id);
         }
     }
+    unmakeable
 }
 
 /// Gives every idle worker to the learning job with the fewest workers. A worker

@@ -117,6 +117,8 @@ pub struct JobRuntime {
     pub events: broadcast::Sender<JobEvent>,
     /// Set when a describe task is out, so only one is sent.
     pub describing: Mutex<Option<u64>>,
+    /// Why the job has not started yet, shown as its reason while it is queued.
+    pub waiting: Mutex<String>,
     /// The checkpoint folder a restarted job resumes from.
     pub resume_from: Option<std::path::PathBuf>,
 }
@@ -141,6 +143,7 @@ impl JobRuntime {
             progress: Mutex::new(progress),
             events: broadcast::channel(256).0,
             describing: Mutex::new(None),
+            waiting: Mutex::new(String::new()),
             spec,
             resume_from: None,
         }
@@ -155,7 +158,13 @@ impl JobRuntime {
         if let Some(irl) = job.spec.irl.as_ref().filter(|i| !i.algorithm.is_adversarial()) {
             job.counters.cap.store(initial_cap(&job.spec) + state.irl_iteration as u64 * irl.sac_steps_per_iter, Ordering::Relaxed);
         }
-        let progress = Progress { env_steps: state.steps, updates: state.updates, eval_return: state.last_eval, eval_success_rate: state.last_success_rate, ..*lock(&job.progress) };
+        let progress = Progress {
+            env_steps: state.steps,
+            updates: state.updates,
+            eval_return: state.last_eval,
+            eval_success_rate: state.last_success_rate,
+            ..*lock(&job.progress)
+        };
         *lock(&job.progress) = progress;
         job.resume_from = Some(folder);
         job

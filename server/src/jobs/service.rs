@@ -19,8 +19,9 @@ use tokio::sync::{broadcast, Notify};
 pub enum ServiceError {
     #[error("invalid job spec: {0}")]
     InvalidSpec(#[from] SpecError),
-    #[error("invalid job spec: env: no connected worker can make `{env}`{hint}")]
-    UnknownEnv { env: String, hint: String },
+    /// `context` names what was refused: "invalid job spec" or "invalid dataset".
+    #[error("{context}: env: no connected worker can make `{env}`{hint}")]
+    UnknownEnv { context: &'static str, env: String, hint: String },
     #[error("no job with id `{0}`")]
     NoSuchJob(String),
     #[error("no dataset with id `{0}` (see `stirl datasets list`)")]
@@ -112,20 +113,22 @@ impl Service {
 
     /// A checkpoint folder of `job` holding `file`: the named folder, or the job's best.
     /// Errors start with the spec field they concern (`job: …` or `checkpoint: …`).
-    pub fn checkpoint_dir(&self, job: &str, folder: Option<&str>, file: &str) -> Result<PathBuf, String> {
+    /// Errors name the part at fault as their field: `job` or `checkpoint`.
+    pub fn checkpoint_dir(&self, job: &str, folder: Option<&str>, file: &str) -> Result<PathBuf, SpecError> {
+        let refuse = |field: &str, problem: String| SpecError { field: field.into(), problem };
         if job.is_empty() || job.contains(['/', '\\']) || job.contains("..") {
-            return Err(format!("job: `{job}` is not a job id"));
+            return Err(refuse("job", format!("`{job}` is not a job id")));
         }
         let checkpoints = self.run_dir(job).join("checkpoints");
         let folder = match folder {
             Some(f) => f.to_string(),
             None => std::fs::read_to_string(checkpoints.join("best.txt"))
                 .map(|s| s.trim().to_string())
-                .map_err(|_| format!("job: job `{job}` has no evaluated checkpoint yet"))?,
+                .map_err(|_| refuse("job", format!("job `{job}` has no evaluated checkpoint yet")))?,
         };
         let dir = checkpoints.join(&folder);
         if folder.contains(['/', '\\']) || folder.contains("..") || !dir.join(file).is_file() {
-            return Err(format!("checkpoint: job `{job}` has no checkpoint `{folder}` with {file}"));
+            return Err(refuse("checkpoint", format!("job `{job}` has no checkpoint `{folder}` with {file}")));
         }
         Ok(dir)
     }
@@ -146,7 +149,7 @@ impl Service {
     pub fn submit(&self, wire: &JobSpec, target: Option<&EnvInfo>) -> Result<Job, ServiceError> {
         let lookup = |id: &str| self.registry.dataset(id).ok().flatten();
         let spec = spec::resolve(wire, Some(&lookup))?;
-        self.check_env(&spec.env)?;
+        self.check_env(&spec.env, "invalid job spec")?;
         if let Some(reference) = &spec.reward_checkpoint {
             let refuse = |problem| SpecError { field: "reward.checkpoint".into(), problem };
             let ckpt = crate::irl::frozen::locate(self, reference).map_err(refuse)?;
@@ -155,7 +158,7 @@ impl Service {
         }
         if let Some((c, source)) = spec.collect.as_ref().and_then(|c| c.job.as_ref().map(|j| (c, j))) {
             self.registry.job(source)?.ok_or_else(|| SpecError { field: "collect.job".into(), problem: format!("no job `{source}`") })?;
-            crate::learn::collect::checkpoint_dir(self, source, c.checkpoint.as_deref()).map_err(|p| SpecError { field: "collect".into(), problem: p })?;
+            crate::learn::collect::checkpoint_dir(self, source, c.checkpoint.as_deref())?;
         }
         let id = format!("j-{}", &uuid::Uuid::new_v4().simple().to_string()[..12]);
         let resolved = JobSpec::from(&spec);
@@ -187,7 +190,7 @@ impl Service {
 
     /// Refuses an env no connected worker announced. With no worker connected the
     /// job is accepted and waits, since workers may join later (docker-compose).
-    fn check_env(&self, env: &str) -> Result<(), ServiceError> {
+    fn check_env(&self, env: &str, context: &'static str) -> Result<(), ServiceError> {
         let pool = lock(&self.pool);
         let known = pool.known_envs();
         if known.is_empty() || known.contains(env) {
@@ -199,7 +202,7 @@ impl Service {
         close.sort();
         close.truncate(5);
         let hint = if close.is_empty() { String::new() } else { format!(" (similar: {})", close.join(", ")) };
-        Err(ServiceError::UnknownEnv { env: env.to_string(), hint })
+        Err(ServiceError::UnknownEnv { context, env: env.to_string(), hint })
     }
 
     pub fn job(&self, id: &str) -> Result<Job, ServiceError> {
@@ -213,7 +216,8 @@ impl Service {
 
     fn to_wire(&self, row: JobRow) -> Job {
         let spec: Option<JobSpec> = serde_json::from_str(&row.spec_json).ok();
-        let progress = match self.active_job(&row.id) {
+        let active = self.active_job(&row.id);
+        let progress = match &active {
             Some(rt) => *lock(&rt.progress),
             // Finished (or not yet started) jobs: the last progress published,
             // with the live rates zeroed.
@@ -231,7 +235,10 @@ impl Service {
             id: row.id,
             name: row.name,
             state: row.state.to_wire() as i32,
-            reason: row.reason,
+            reason: match &active {
+                Some(rt) if row.reason.is_empty() && row.state == JobState::Queued => lock(&rt.waiting).clone(),
+                _ => row.reason,
+            },
             spec,
             progress: Some(progress),
             created_unix_ms: row.created_ms,
@@ -337,8 +344,9 @@ impl Service {
     }
 
     /// Asks a connected worker that can make `env` for its spaces.
-    pub fn probe_env(&self, env: &str) -> Result<tokio::sync::oneshot::Receiver<Result<EnvInfo, String>>, ServiceError> {
-        self.check_env(env)?;
+    /// `context` prefixes the refusal of an env no worker announced.
+    pub fn probe_env(&self, env: &str, context: &'static str) -> Result<tokio::sync::oneshot::Receiver<Result<EnvInfo, String>>, ServiceError> {
+        self.check_env(env, context)?;
         let mut pool = lock(&self.pool);
         let task_id = pool.task_id();
         let (reply, rx) = tokio::sync::oneshot::channel();
@@ -408,12 +416,7 @@ impl Service {
 
     pub fn artifacts(&self, job_id: &str) -> Result<Vec<Artifact>, ServiceError> {
         self.job(job_id)?;
-        Ok(self
-            .registry
-            .artifacts(job_id)?
-            .into_iter()
-            .map(|a| Artifact { job_id: a.job_id, name: a.name, size_bytes: a.size_bytes, kind: a.kind })
-            .collect())
+        Ok(self.registry.artifacts(job_id)?.into_iter().map(|a| Artifact { job_id: a.job_id, name: a.name, size_bytes: a.size_bytes, kind: a.kind }).collect())
     }
 
     /// The path of a registered artifact. Only registered names resolve, so a

@@ -4,9 +4,9 @@
 //! defaults (this file is the only place they live) and checks every value, so a
 //! bad spec is refused at submit with the offending field named.
 
+use crate::store::dataset::DatasetMeta;
 use serde::Serialize;
 use stirl_proto::v1::{CollectSpec, CriticSpec, EvalSpec, IrlSpec, JobSpec, LearnerSpec, RewardSpec, RolloutSpec, SacSpec};
-use crate::store::dataset::DatasetMeta;
 
 /// A fully resolved job. `rl` jobs use the SAC part; `irl` jobs add the IRL
 /// loop on top of SAC; `collect` jobs roll out a checkpoint.
@@ -68,6 +68,17 @@ pub enum RewardSource {
     Critic,
 }
 
+/// Background states for the reward loss (docs/algorithms.md, "Background
+/// states"): `states` draws per reward step, uniform in `[low, high]`, with the
+/// penalty `weight · mean r_θ(u)²`.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Background {
+    pub low: Vec<f32>,
+    pub high: Vec<f32>,
+    pub weight: f64,
+    pub states: u32,
+}
+
 /// The IRL loop (docs/algorithms.md §4), with f-IRL's defaults.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct IrlSettings {
@@ -96,6 +107,9 @@ pub struct IrlSettings {
     pub reward_bound: crate::irl::nets::RewardBound,
     /// The observation coordinates `r_θ` reads (`reward.inputs`); `None`: all.
     pub reward_inputs: Option<Vec<u32>>,
+    /// Uniform background states that hold `r_θ` near 0 off the data
+    /// (`reward.background_*`); `None`: off.
+    pub reward_background: Option<Background>,
     /// f-max-rkl and gail only.
     pub reward_scale: f64,
     /// Feed the reward and the critic or discriminator `(s - mean) / std` with the
@@ -235,7 +249,13 @@ pub fn resolve(spec: &JobSpec, datasets: Option<DatasetLookup>) -> Result<Resolv
         (Some(i), None) => {
             let starts = sac.learning_starts.unwrap_or(1_000);
             (i.iterations as u64).checked_mul(i.sac_steps_per_iter).and_then(|s| s.checked_add(starts)).ok_or_else(|| {
-                bad("irl.sac_steps_per_iter", format!("{} × irl.iterations = {} (+ sac.learning_starts = {starts}) is more env steps than fit in 64 bits", i.sac_steps_per_iter, i.iterations))
+                bad(
+                    "irl.sac_steps_per_iter",
+                    format!(
+                        "{} × irl.iterations = {} (+ sac.learning_starts = {starts}) is more env steps than fit in 64 bits",
+                        i.sac_steps_per_iter, i.iterations
+                    ),
+                )
             })?
         }
         (None, t) => positive("total_env_steps", t.unwrap_or(1_000_000))?,
@@ -257,8 +277,13 @@ pub fn resolve(spec: &JobSpec, datasets: Option<DatasetLookup>) -> Result<Resolv
     if kind != JobKind::Irl && !reward.inputs.is_empty() {
         return Err(bad("reward.inputs", "only applies to irl jobs (a transfer job takes the inputs from its checkpoint)"));
     }
+    if kind != JobKind::Irl && background_set(&reward) {
+        return Err(bad("reward.background_low", "only applies to irl jobs (background states shape the reward while it is learned)"));
+    }
     let reward_checkpoint = match (kind, reward.checkpoint) {
-        (JobKind::Rl, Some(c)) if c.trim().is_empty() => return Err(bad("reward.checkpoint", "empty: name an irl job id, optionally with /<checkpoint folder>")),
+        (JobKind::Rl, Some(c)) if c.trim().is_empty() => {
+            return Err(bad("reward.checkpoint", "empty: name an irl job id, optionally with /<checkpoint folder>"))
+        }
         (JobKind::Rl, c) => c,
         (_, Some(_)) => return Err(bad("reward.checkpoint", "only applies to rl jobs (reward transfer)")),
         (_, None) => None,
@@ -285,7 +310,10 @@ pub fn resolve(spec: &JobSpec, datasets: Option<DatasetLookup>) -> Result<Resolv
         // Below one batch the rate limiter could never grant a worker its next batch.
         return Err(bad(
             "sac.rate_tolerance",
-            format!("{} is below rollout.batch_steps = {}; the data must be allowed one batch ahead of the learner", resolved.sac.rate_tolerance, resolved.rollout.batch_steps),
+            format!(
+                "{} is below rollout.batch_steps = {}; the data must be allowed one batch ahead of the learner",
+                resolved.sac.rate_tolerance, resolved.rollout.batch_steps
+            ),
         ));
     }
     if kind != JobKind::Collect && resolved.sac.learning_starts >= total_env_steps {
@@ -388,7 +416,10 @@ fn resolve_irl(spec: &JobSpec, datasets: Option<DatasetLookup>) -> Result<IrlDra
             ("irl.constraint", i.constraint.is_some()),
         ];
         if let Some((key, _)) = loop_keys.iter().find(|(_, set)| *set) {
-            return Err(bad(key, format!("does not apply to {} (replay-based: set total_env_steps and eval.every_steps)", spec.algorithm.as_deref().unwrap_or_default())));
+            return Err(bad(
+                key,
+                format!("does not apply to {} (replay-based: set total_env_steps and eval.every_steps)", spec.algorithm.as_deref().unwrap_or_default()),
+            ));
         }
     } else if i.reward_scale.is_some() {
         return Err(bad("irl.reward_scale", "only applies to algorithm = \"f-max-rkl\" or \"gail\""));
@@ -430,6 +461,7 @@ fn resolve_irl(spec: &JobSpec, datasets: Option<DatasetLookup>) -> Result<IrlDra
         reward_hidden: positive("reward.hidden", spec.reward.as_ref().and_then(|r| r.hidden).unwrap_or(64) as u64)? as u32,
         reward_bound: resolve_bound(algorithm, spec.reward.as_ref().and_then(|r| r.bound.as_deref()))?,
         reward_inputs: resolve_inputs(spec.reward.as_ref().map_or(&[][..], |r| &r.inputs), obs_dim)?,
+        reward_background: resolve_background(&spec.reward.clone().unwrap_or_default(), algorithm, obs_dim)?,
         reward_scale: positive_real("irl.reward_scale", i.reward_scale.unwrap_or(if half_cheetah { 2.0 } else { 0.2 }))?,
         // §5 normalises the replay-based baselines' inputs (not HalfCheetah's); the
         // f-IRL loop (§4) does not, unless the spec asks.
@@ -456,6 +488,49 @@ fn resolve_inputs(inputs: &[u32], obs_dim: Option<u32>) -> Result<Option<Vec<u32
     }
     Ok(Some(inputs.to_vec()))
 }
+
+/// `reward.background_*`: a box with one finite `low ≤ high` pair per observation
+/// coordinate (checked against the dataset's width when it is known), a positive
+/// weight and a state count. Its weight is relative to the covariance loss's
+/// pull, so only the algorithms with that loss take it.
+fn resolve_background(r: &RewardSpec, algorithm: Algorithm, obs_dim: Option<u32>) -> Result<Option<Background>, SpecError> {
+    if !background_set(r) {
+        return Ok(None);
+    }
+    if !matches!(algorithm, Algorithm::StIrl | Algorithm::FIrl) {
+        return Err(bad(
+            "reward.background_low",
+            format!("does not apply to {}; only st-irl and f-irl (the covariance reward loss) take it", algorithm_name(algorithm)),
+        ));
+    }
+    let (low, high) = (r.background_low.clone(), r.background_high.clone());
+    if low.is_empty() || low.len() != high.len() {
+        return Err(bad(
+            "reward.background_low",
+            format!("needs background_high beside it, one bound each per observation coordinate (got {} and {})", low.len(), high.len()),
+        ));
+    }
+    if let Some(d) = obs_dim.filter(|&d| d as usize != low.len()) {
+        return Err(bad("reward.background_low", format!("has {} bounds; the dataset's observations are {d} wide", low.len())));
+    }
+    if let Some(k) = (0..low.len()).find(|&k| !(low[k].is_finite() && high[k].is_finite() && low[k] <= high[k])) {
+        return Err(bad("reward.background_low", format!("coordinate {k}: need finite bounds with low ≤ high, got [{}, {}]", low[k], high[k])));
+    }
+    let weight = positive_real("reward.background_weight", r.background_weight.unwrap_or(1.0))?;
+    let states = positive("reward.background_states", r.background_states.unwrap_or(1_000) as u64)?;
+    if states > MAX_BACKGROUND_STATES {
+        return Err(bad("reward.background_states", format!("{states} is above the limit of {MAX_BACKGROUND_STATES}")));
+    }
+    Ok(Some(Background { low, high, weight, states: states as u32 }))
+}
+
+fn background_set(r: &RewardSpec) -> bool {
+    !r.background_low.is_empty() || !r.background_high.is_empty() || r.background_weight.is_some() || r.background_states.is_some()
+}
+
+/// Background states drawn per reward step, at most: a few times the expert and
+/// agent states of a PointMaze step, far below anything that strains memory.
+const MAX_BACKGROUND_STATES: u64 = 100_000;
 
 /// `reward.bound`, or the algorithm's default: tanh for ST-IRL, whose reward
 /// otherwise sat at the clamp with no gradient on PointMaze, and f-IRL's clamp
@@ -569,23 +644,43 @@ pub fn parse_device(s: &str) -> Result<tch::Device, String> {
 }
 
 fn positive(field: &str, v: u64) -> Result<u64, SpecError> {
-    if v == 0 { Err(bad(field, "must be at least 1")) } else { Ok(v) }
+    if v == 0 {
+        Err(bad(field, "must be at least 1"))
+    } else {
+        Ok(v)
+    }
 }
 
 fn finite(field: &str, v: f64) -> Result<f64, SpecError> {
-    if v.is_finite() { Ok(v) } else { Err(bad(field, format!("must be a finite number, got {v}"))) }
+    if v.is_finite() {
+        Ok(v)
+    } else {
+        Err(bad(field, format!("must be a finite number, got {v}")))
+    }
 }
 
 fn non_negative(field: &str, v: f64) -> Result<f64, SpecError> {
-    if v.is_finite() && v >= 0.0 { Ok(v) } else { Err(bad(field, format!("must be zero or positive, got {v}"))) }
+    if v.is_finite() && v >= 0.0 {
+        Ok(v)
+    } else {
+        Err(bad(field, format!("must be zero or positive, got {v}")))
+    }
 }
 
 fn positive_real(field: &str, v: f64) -> Result<f64, SpecError> {
-    if v.is_finite() && v > 0.0 { Ok(v) } else { Err(bad(field, format!("must be a positive number, got {v}"))) }
+    if v.is_finite() && v > 0.0 {
+        Ok(v)
+    } else {
+        Err(bad(field, format!("must be a positive number, got {v}")))
+    }
 }
 
 fn in_range(field: &str, v: f64, shown: &str, ok: impl Fn(f64) -> bool) -> Result<f64, SpecError> {
-    if v.is_finite() && ok(v) { Ok(v) } else { Err(bad(field, format!("must be in {shown}, got {v}"))) }
+    if v.is_finite() && ok(v) {
+        Ok(v)
+    } else {
+        Err(bad(field, format!("must be in {shown}, got {v}")))
+    }
 }
 
 impl From<&ResolvedSpec> for JobSpec {
@@ -620,9 +715,21 @@ impl From<&ResolvedSpec> for JobSpec {
                     cov_with_expert: Some(i.cov_with_expert),
                     resample_episodes: Some(i.resample_episodes),
                     eval_every: lp(i.eval_every),
-                    constraint: looped.then(|| match i.constraint { Constraint::WeightClip => "weight-clip", Constraint::GradientPenalty => "gradient-penalty" }.into()),
+                    constraint: looped.then(|| {
+                        match i.constraint {
+                            Constraint::WeightClip => "weight-clip",
+                            Constraint::GradientPenalty => "gradient-penalty",
+                        }
+                        .into()
+                    }),
                     divergence: i.divergence.map(|d| serde_json::to_value(d).ok().and_then(|v| v.as_str().map(str::to_string)).unwrap_or_default()),
-                    reward_source: Some(match i.reward_source { RewardSource::Reward => "reward", RewardSource::Critic => "critic" }.into()),
+                    reward_source: Some(
+                        match i.reward_source {
+                            RewardSource::Reward => "reward",
+                            RewardSource::Critic => "critic",
+                        }
+                        .into(),
+                    ),
                     reward_scale: (!looped).then_some(i.reward_scale),
                     normalize_obs: Some(i.normalize_obs),
                 }
@@ -637,7 +744,19 @@ impl From<&ResolvedSpec> for JobSpec {
                 hidden: Some(i.critic.hidden),
             }),
             reward: match (irl, &s.reward_checkpoint) {
-                (Some(i), _) => Some(RewardSpec { hidden: Some(i.reward_hidden), checkpoint: None, bound: Some(i.reward_bound.name().into()), inputs: i.reward_inputs.clone().unwrap_or_default() }),
+                (Some(i), _) => {
+                    let bg = i.reward_background.as_ref();
+                    Some(RewardSpec {
+                        hidden: Some(i.reward_hidden),
+                        checkpoint: None,
+                        bound: Some(i.reward_bound.name().into()),
+                        inputs: i.reward_inputs.clone().unwrap_or_default(),
+                        background_low: bg.map(|b| b.low.clone()).unwrap_or_default(),
+                        background_high: bg.map(|b| b.high.clone()).unwrap_or_default(),
+                        background_weight: bg.map(|b| b.weight),
+                        background_states: bg.map(|b| b.states),
+                    })
+                }
                 (None, Some(c)) => Some(RewardSpec { checkpoint: Some(c.clone()), ..Default::default() }),
                 (None, None) => None,
             },
@@ -671,10 +790,7 @@ impl From<&ResolvedSpec> for JobSpec {
                 max_workers: Some(s.rollout.max_workers),
             }),
             eval: Some(EvalSpec { every_steps: Some(s.eval.every_steps), episodes: Some(s.eval.episodes) }),
-            learner: Some(LearnerSpec {
-                device: Some(s.learner.device.clone()),
-                threads: Some(s.learner.threads),
-            }),
+            learner: Some(LearnerSpec { device: Some(s.learner.device.clone()), threads: Some(s.learner.threads) }),
         }
     }
 }
@@ -732,7 +848,20 @@ mod tests {
     #[test]
     fn reward_inputs_are_distinct_coordinates_within_the_datasets_width() {
         let irl = |extra: &str| spec(&format!("kind = \"irl\"\nenv = \"stirl/PointMaze-v0\"\ndataset = \"d-1\"\n[reward]\n{extra}"));
-        let meta = DatasetMeta { id: "d-1".into(), env: "stirl/PointMaze-v0".into(), horizon: 100, episodes: 1, obs_dim: 4, act_dim: 0, returns: vec![], mean_return: None, source: String::new(), seed: None, state_only: true, success_rate: None };
+        let meta = DatasetMeta {
+            id: "d-1".into(),
+            env: "stirl/PointMaze-v0".into(),
+            horizon: 100,
+            episodes: 1,
+            obs_dim: 4,
+            act_dim: 0,
+            returns: vec![],
+            mean_return: None,
+            source: String::new(),
+            seed: None,
+            state_only: true,
+            success_rate: None,
+        };
         let lookup = |_: &str| Some(meta.clone());
         let inputs = |text: &str| resolve(&irl(text), Some(&lookup)).map(|s| s.irl.unwrap().reward_inputs);
         assert_eq!(inputs("").unwrap(), None);
@@ -741,6 +870,54 @@ mod tests {
         assert_eq!(inputs("inputs = [0, 4]").unwrap_err().to_string(), "reward.inputs: coordinate 4 is past the dataset's 4-wide observations (0 to 3)");
         let transfer = resolve_offline(&spec("kind = \"rl\"\nenv = \"stirl/PointMazeIV-v0\"\n[reward]\ncheckpoint = \"j-1\"\ninputs = [0]"));
         assert!(transfer.unwrap_err().to_string().starts_with("reward.inputs: only applies to irl jobs"));
+    }
+
+    #[test]
+    fn reward_background_is_a_box_as_wide_as_the_observations() {
+        let irl = |algorithm: &str, extra: &str| {
+            spec(&format!("kind = \"irl\"\nenv = \"stirl/PointMaze-v0\"\ndataset = \"d-1\"\nalgorithm = \"{algorithm}\"\n[reward]\n{extra}"))
+        };
+        let meta = DatasetMeta {
+            id: "d-1".into(),
+            env: "stirl/PointMaze-v0".into(),
+            horizon: 100,
+            episodes: 1,
+            obs_dim: 4,
+            act_dim: 0,
+            returns: vec![],
+            mean_return: None,
+            source: String::new(),
+            seed: None,
+            state_only: true,
+            success_rate: None,
+        };
+        let lookup = |_: &str| Some(meta.clone());
+        let background = |algorithm: &str, text: &str| resolve(&irl(algorithm, text), Some(&lookup)).map(|s| s.irl.unwrap().reward_background);
+        let err = |algorithm: &str, text: &str| background(algorithm, text).unwrap_err().to_string();
+        assert_eq!(background("st-irl", "").unwrap(), None);
+        let box4 = "background_low = [0, 0, 0, 0]\nbackground_high = [1, 1, 0, 0]";
+        assert_eq!(background("st-irl", box4).unwrap(), Some(Background { low: vec![0.0; 4], high: vec![1.0, 1.0, 0.0, 0.0], weight: 1.0, states: 1_000 }));
+        assert_eq!(
+            background("f-irl", &format!("{box4}\nbackground_weight = 5\nbackground_states = 10")).unwrap().map(|b| (b.weight, b.states)),
+            Some((5.0, 10))
+        );
+        assert_eq!(
+            err("st-irl", "background_weight = 2"),
+            "reward.background_low: needs background_high beside it, one bound each per observation coordinate (got 0 and 0)"
+        );
+        assert_eq!(
+            err("st-irl", "background_low = [0, 0]\nbackground_high = [1, 1]"),
+            "reward.background_low: has 2 bounds; the dataset's observations are 4 wide"
+        );
+        assert_eq!(
+            err("st-irl", "background_low = [0, 0, 2, 0]\nbackground_high = [1, 1, 1, 0]"),
+            "reward.background_low: coordinate 2: need finite bounds with low ≤ high, got [2, 1]"
+        );
+        assert_eq!(err("st-irl", &format!("{box4}\nbackground_weight = 0")), "reward.background_weight: must be a positive number, got 0");
+        assert_eq!(err("st-irl", &format!("{box4}\nbackground_states = 100001")), "reward.background_states: 100001 is above the limit of 100000");
+        assert_eq!(err("gail", box4), "reward.background_low: does not apply to gail; only st-irl and f-irl (the covariance reward loss) take it");
+        let transfer = resolve_offline(&spec(&format!("kind = \"rl\"\nenv = \"stirl/PointMazeIV-v0\"\n[reward]\ncheckpoint = \"j-1\"\n{box4}")));
+        assert!(transfer.unwrap_err().to_string().starts_with("reward.background_low: only applies to irl jobs"));
     }
 
     #[test]
@@ -794,7 +971,8 @@ mod tests {
         assert_eq!((i.reward_scale, i.normalize_obs), (0.2, true));
         let cheetah = resolve_offline(&spec("kind = \"irl\"\nenv = \"HalfCheetah-v5\"\ndataset = \"d\"\nhorizon = 1000\nalgorithm = \"f-max-rkl\"")).unwrap();
         assert_eq!(cheetah.irl.as_ref().map(|i| (i.reward_scale, i.normalize_obs)), Some((2.0, false)));
-        let looped = resolve_offline(&spec("kind = \"irl\"\nenv = \"Hopper-v5\"\ndataset = \"d\"\nhorizon = 1000\nalgorithm = \"gail\"\n[irl]\niterations = 5"));
+        let looped =
+            resolve_offline(&spec("kind = \"irl\"\nenv = \"Hopper-v5\"\ndataset = \"d\"\nhorizon = 1000\nalgorithm = \"gail\"\n[irl]\niterations = 5"));
         assert_eq!(looped.unwrap_err().to_string(), "irl.iterations: does not apply to gail (replay-based: set total_env_steps and eval.every_steps)");
         let scale = resolve_offline(&spec("kind = \"irl\"\nenv = \"Hopper-v5\"\ndataset = \"d\"\nhorizon = 1000\n[irl]\nreward_scale = 1.0"));
         assert!(scale.unwrap_err().to_string().starts_with("irl.reward_scale: only applies"));
@@ -884,7 +1062,18 @@ mod tests {
             }
         }
         // One per algorithm at f-IRL's MuJoCo settings, and the transfer example, at least.
-        for expected in ["hopper_st_irl.toml", "hopper_maxent_irl.toml", "hopper_f_irl.toml", "hopper_gail.toml", "hopper_f_max_rkl.toml", "ant_st_irl.toml", "point_maze_iv.toml", "ant_expert.toml", "ant.toml", "ant_broken.toml"] {
+        for expected in [
+            "hopper_st_irl.toml",
+            "hopper_maxent_irl.toml",
+            "hopper_f_irl.toml",
+            "hopper_gail.toml",
+            "hopper_f_max_rkl.toml",
+            "ant_st_irl.toml",
+            "point_maze_iv.toml",
+            "ant_expert.toml",
+            "ant.toml",
+            "ant_broken.toml",
+        ] {
             assert!(seen.iter().any(|c| c == expected), "{expected} missing from {seen:?}");
         }
     }

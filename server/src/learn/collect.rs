@@ -3,7 +3,7 @@
 
 use crate::jobs::runtime::{lock, EnvInfo, EpisodeData, JobRuntime, LearnerMsg, Policy, RolloutKind, RolloutRequest};
 use crate::jobs::service::Service;
-use crate::jobs::spec::CollectSettings;
+use crate::jobs::spec::{CollectSettings, SpecError};
 use crate::jobs::state::JobState;
 use crate::store::checkpoint::Manifest;
 use crate::store::dataset::{self, DatasetMeta, Rollouts};
@@ -38,13 +38,13 @@ enum CollectEnd {
 }
 
 /// The checkpoint folder a collect job rolls out: the named one, or the source job's best.
-pub fn checkpoint_dir(service: &Service, job: &str, checkpoint: Option<&str>) -> Result<PathBuf, String> {
-    service.checkpoint_dir(job, checkpoint, "policy.safetensors").map_err(|e| format!("collect.{e}"))
+pub fn checkpoint_dir(service: &Service, job: &str, checkpoint: Option<&str>) -> Result<PathBuf, SpecError> {
+    service.checkpoint_dir(job, checkpoint, "policy.safetensors").map_err(|e| SpecError { field: format!("collect.{}", e.field), ..e })
 }
 
 /// Pushes the source checkpoint's policy as version 1; returns the dataset's source line.
 fn push_checkpoint(service: &Service, job: &JobRuntime, c: &CollectSettings, source: &str, env: &EnvInfo) -> Result<String, String> {
-    let dir = checkpoint_dir(service, source, c.checkpoint.as_deref())?;
+    let dir = checkpoint_dir(service, source, c.checkpoint.as_deref()).map_err(|e| e.to_string())?;
     let manifest: Manifest = serde_json::from_slice(&std::fs::read(dir.join("manifest.json")).map_err(|e| e.to_string())?).map_err(|e| e.to_string())?;
     if (manifest.obs_dim, manifest.act_dim) != (env.obs_dim, env.act_dim) {
         return Err(format!(

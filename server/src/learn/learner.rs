@@ -7,12 +7,12 @@ use super::sac::{Losses, Sac, SacConfig};
 use super::weights::{from_safetensors, to_safetensors};
 use crate::irl::adversarial::AdversarialTrainer;
 use crate::irl::frozen::{self, FrozenReward};
-use crate::learn::resume::{self, ResumeState};
 use crate::irl::trainer::{IrlLosses, IrlTrainer};
 use crate::jobs::runtime::{lock, DecodedBatch, EnvInfo, EpisodeData, EvalOutcome, JobRuntime, LearnerMsg, Policy, RolloutKind, RolloutRequest};
 use crate::jobs::service::Service;
 use crate::jobs::spec::parse_device;
 use crate::jobs::state::JobState;
+use crate::learn::resume::{self, ResumeState};
 use crate::metrics::rate::RateMeter;
 use crate::metrics::run_log::RunLog;
 use crate::metrics::timing::timed;
@@ -173,7 +173,14 @@ impl<'a> Learner<'a> {
         let (irl, adversarial) = match (&spec.irl, expert) {
             (Some(settings), Some(expert)) if settings.algorithm.is_adversarial() => (None, Some(AdversarialTrainer::new(settings, &expert, device))),
             (Some(settings), Some(expert)) => {
-                let run = IrlRun { trainer: IrlTrainer::new(settings.clone(), expert, device), iteration: 0, awaiting: None, episodes: Vec::new(), last: IrlLosses::default(), clock: IterationClock::start() };
+                let run = IrlRun {
+                    trainer: IrlTrainer::new(settings.clone(), expert, device),
+                    iteration: 0,
+                    awaiting: None,
+                    episodes: Vec::new(),
+                    last: IrlLosses::default(),
+                    clock: IterationClock::start(),
+                };
                 (Some(run), None)
             }
             _ => (None, None),
@@ -320,7 +327,13 @@ impl<'a> Learner<'a> {
         let room = self.job.spec.total_env_steps.saturating_sub(self.steps) as usize;
         let n = b.n.min(room);
         let (o, a) = (self.env.obs_dim as usize, self.env.act_dim as usize);
-        let rows = Rows { obs: &b.obs[..n * o], actions: &b.actions[..n * a], rewards: &b.rewards[..n], next_obs: &b.next_obs[..n * o], terminated: &b.terminated[..n] };
+        let rows = Rows {
+            obs: &b.obs[..n * o],
+            actions: &b.actions[..n * a],
+            rewards: &b.rewards[..n],
+            next_obs: &b.next_obs[..n * o],
+            terminated: &b.terminated[..n],
+        };
         self.ring.push(&rows);
         self.steps += n as u64;
         self.lags.push(self.version.saturating_sub(b.policy_version));
@@ -489,6 +502,9 @@ impl<'a> Learner<'a> {
         }
         if let Some(c) = last.critic {
             self.log.scalar("losses/critic", self.steps, c).map_err(io)?;
+        }
+        if let Some(b) = last.background {
+            self.log.scalar("irl/background_reward", self.steps, b).map_err(io)?;
         }
         self.log.scalar("losses/reward", self.steps, last.reward).map_err(io)?;
         if iteration >= settings.iterations {

@@ -1,4 +1,4 @@
-"""PointMaze geometry (docs/algorithms.md §9.1), kept free of mujoco so plotting code can import it."""
+"""PointMaze geometry (docs/algorithms.md §9.1), free of mujoco so plotting code can import it."""
 
 from __future__ import annotations
 

@@ -3,7 +3,7 @@
 import grpc
 import warnings
 
-from stirl_worker.proto.stirl.v1 import jobs_pb2 as stirl_dot_v1_dot_jobs__pb2
+from stirl.v1 import jobs_pb2 as stirl_dot_v1_dot_jobs__pb2
 
 GRPC_GENERATED_VERSION = '1.86.0'
 GRPC_VERSION = grpc.__version__
