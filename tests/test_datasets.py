@@ -54,3 +54,37 @@ def test_import_checks_width_nan_and_emptiness_and_stores_nothing_on_error(serve
     listed = cli(server, "datasets", "list").stdout
     assert listed.count("imported from") == 2
     assert server.alive()
+
+
+def test_a_compressed_npz_with_the_initial_state_is_aligned_with_its_actions(server, start_worker, tmp_path):
+    """np.savez_compressed, and T + 1 observations beside T actions (imitation's and
+    Minari's layout): the initial state is dropped, and the source line says so."""
+    start_worker("w0")
+    wait_for(lambda: connected_workers(server) == 1, 60, "the worker to connect")
+    obs = np.random.default_rng(1).normal(size=(2, 11, 4)).astype(np.float32)
+    with_initial = tmp_path / "with_initial.npz"
+    np.savez_compressed(with_initial, obs=obs, acts=np.zeros((2, 10, 2), np.float32))
+    out = cli(server, "datasets", "import", str(with_initial), "--env", "stirl/PointMaze-v0")
+    assert out.returncode == 0, out.stderr
+    dataset_id = out.stdout.split()[0]
+    assert "2 episodes x 10 steps" in out.stdout, out.stdout
+    stored = np.load(server.data_dir / "datasets" / f"{dataset_id}.npz")["obs"]
+    np.testing.assert_array_equal(stored, obs[:, 1:])
+    shown = cli(server, "datasets", "show", dataset_id).stdout
+    assert "each episode's initial state dropped" in shown, shown
+
+    same_length = tmp_path / "same_length.npz"
+    np.savez_compressed(same_length, obs=obs[:, 1:], acts=np.zeros((2, 10, 2)))
+    out = cli(server, "datasets", "import", str(same_length), "--env", "stirl/PointMaze-v0")
+    assert out.returncode == 0 and "2 episodes x 10 steps" in out.stdout, out.stderr
+
+    before = sorted(p.name for p in (server.data_dir / "datasets").iterdir())
+    mismatched = tmp_path / "mismatched.npz"
+    np.savez_compressed(mismatched, obs=obs, acts=np.zeros((2, 8, 2), np.float32))
+    out = cli(server, "datasets", "import", str(mismatched), "--env", "stirl/PointMaze-v0")
+    assert out.returncode == 1
+    assert (
+        "invalid dataset: dataset array `acts` has the wrong shape: 8 steps beside 11 states per episode of `obs`; "
+        "expected T steps beside T or T + 1 states"
+    ) in out.stderr, out.stderr
+    assert sorted(p.name for p in (server.data_dir / "datasets").iterdir()) == before

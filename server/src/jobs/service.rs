@@ -374,9 +374,11 @@ impl Service {
         std::fs::create_dir_all(&dir)?;
         let tmp = tempfile_path(&dir, &ext);
         std::fs::write(&tmp, data)?;
-        let imported = dataset::import_states(&tmp, info.obs_dim, env).and_then(|states| Ok((dataset::import_returns(&tmp, states.dim().0)?, states)));
+        let imported = dataset::import_states(&tmp, info.obs_dim, env)
+            .and_then(|states| dataset::align_with_actions(&tmp, states))
+            .and_then(|(states, dropped)| Ok((dataset::import_returns(&tmp, states.dim().0)?, states, dropped)));
         let _ = std::fs::remove_file(&tmp);
-        let (returns, states) = imported.map_err(|e| ServiceError::InvalidDataset(e.to_string()))?;
+        let (returns, states, dropped_initial) = imported.map_err(|e| ServiceError::InvalidDataset(e.to_string()))?;
         let (n, t, _) = states.dim();
         let mean_return = returns.as_ref().map(|r| r.iter().sum::<f64>() / r.len() as f64);
         let meta = dataset::DatasetMeta {
@@ -388,7 +390,11 @@ impl Service {
             act_dim: 0,
             returns: returns.unwrap_or_default(),
             mean_return,
-            source: format!("imported from {file_name}"),
+            source: if dropped_initial {
+                format!("imported from {file_name} (T + 1 states beside T actions: each episode's initial state dropped)")
+            } else {
+                format!("imported from {file_name}")
+            },
             seed: None,
             state_only: true,
             success_rate: None,

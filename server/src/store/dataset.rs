@@ -182,6 +182,37 @@ pub fn import_states(path: &Path, obs_dim: u32, env: &str) -> Result<Array3<f32>
     Ok(states)
 }
 
+/// Lines imported states up with the `.npz`'s actions, when it has an `acts` array
+/// `(N, T, a)`. With `T + 1` states per episode (imitation's and Minari's layout, the
+/// initial state included) the first is dropped, so the dataset holds `s_1..s_T` as
+/// stirl's own files do (docs/algorithms.md §3); the flag says it happened. `T`
+/// states beside `T` actions are kept as they are; any other pairing is refused.
+pub fn align_with_actions(path: &Path, states: Array3<f32>) -> Result<(Array3<f32>, bool), DatasetError> {
+    if path.extension().is_none_or(|e| e != "npz") {
+        return Ok((states, false));
+    }
+    let file_bytes = std::fs::metadata(path)?.len();
+    let mut r = NpzReader::new(std::fs::File::open(path)?).map_err(npz)?;
+    if !r.names().map_err(npz)?.iter().any(|n| n == "acts") {
+        return Ok((states, false));
+    }
+    check_declared(r.by_name::<ndarray::OwnedRepr<HeaderOnly>, ndarray::Ix3>("acts"), file_bytes, "acts")?;
+    let acts = r
+        .by_name::<ndarray::OwnedRepr<f32>, ndarray::Ix3>("acts")
+        .map(|a| a.dim())
+        .or_else(|_| r.by_name::<ndarray::OwnedRepr<f64>, ndarray::Ix3>("acts").map(|a| a.dim()))
+        .map_err(|e| DatasetError::Shape("acts".into(), format!("expected a float (N, T, a) array: {e}")))?;
+    let (n, t, _) = states.dim();
+    if acts.0 != n {
+        return Err(DatasetError::Shape("acts".into(), format!("{} episodes beside {n} of `obs`", acts.0)));
+    }
+    match t.checked_sub(acts.1) {
+        Some(0) => Ok((states, false)),
+        Some(1) => Ok((states.slice_axis(Axis(1), ndarray::Slice::from(1..)).to_owned(), true)),
+        _ => Err(DatasetError::Shape("acts".into(), format!("{} steps beside {t} states per episode of `obs`; expected T steps beside T or T + 1 states", acts.1))),
+    }
+}
+
 /// Reads the optional per-episode true returns `(N,)` of an imported `.npz` (key
 /// `returns`), so that IRL jobs on the data can score against the demonstrations
 /// (`eval/expert_ratio`, `eval/normalized_score`). A `.npy` holds states only.
