@@ -193,9 +193,10 @@ impl IrlTrainer {
         };
         let mut background = None;
         if let (Some(b), Some(spread)) = (self.settings.reward_background.clone(), spread) {
+            let cap = f64::try_from(tch::no_grad(|| self.reward.forward(&self.flat_expert()).mean(Kind::Float))).unwrap_or(0.0);
             let r = self.reward.forward(&self.background_states(&b, rng));
             background = Some(f64::try_from(r.mean(Kind::Float)).unwrap_or(f64::NAN));
-            loss = loss + background_penalty(&r, b.weight * spread);
+            loss = loss + background_penalty(&r, cap, b.weight * spread);
         }
         self.reward_opt.minimize(&loss);
         (f64::try_from(&loss).unwrap_or(f64::NAN), background)
@@ -237,10 +238,12 @@ fn draw_background(b: &Background, rng: &mut impl Rng) -> Tensor {
     Tensor::from_slice(&u).view([b.states as i64, d as i64])
 }
 
-/// `weight · mean r_θ(u)²` over the background states' rewards: a prior that
-/// `r_θ` is 0 where no data says otherwise (docs/algorithms.md, "Background states").
-fn background_penalty(rewards: &Tensor, weight: f64) -> Tensor {
-    rewards.square().mean(Kind::Float) * weight
+/// `weight · mean max(0, r_θ(u) - cap)²` over the background states' rewards: an
+/// unvisited state may score no more than `cap`, the expert states' mean reward
+/// (docs/algorithms.md, "Background states"). Below the cap the net's own
+/// extrapolation stands, so the reward keeps its slope towards the expert's states.
+fn background_penalty(rewards: &Tensor, cap: f64, weight: f64) -> Tensor {
+    (rewards - cap).relu().square().mean(Kind::Float) * weight
 }
 
 /// The spread of `h` between trajectories, per state: `std_i(Σ_t h_it) / T`.
@@ -266,9 +269,9 @@ mod tests {
 
     #[test]
     fn background_penalty_and_spread_match_hand_values() {
-        // weight 2 · mean(1, 4, 9) = 28/3.
+        // Cap 0.5: weight 2 · mean(0.5², 0, 2.5²) = 2 · 6.5/3 = 13/3; below the cap, nothing.
         let r = Tensor::from_slice(&[1.0f32, -2.0, 3.0]);
-        assert!((f64::try_from(background_penalty(&r, 2.0)).unwrap() - 28.0 / 3.0).abs() < 1e-5);
+        assert!((f64::try_from(background_penalty(&r, 0.5, 2.0)).unwrap() - 13.0 / 3.0).abs() < 1e-5);
         // Trajectory sums 3 and 8: population std 2.5, over T = 2 states.
         let h = Tensor::from_slice(&[1.0f32, 2.0, 3.0, 5.0]).view([2, 2]);
         assert!((per_state_spread(&h) - 1.25).abs() < 1e-6);
@@ -276,10 +279,11 @@ mod tests {
 
     /// Expert states at s = +1 and agent states at s = -1 say nothing about s = ±3.
     /// Without background states the covariance loss tilts `r_θ` and the
-    /// extrapolation at s = +3 runs past the expert's own reward; with them,
-    /// `r_θ(±3)` stays near 0 while the expert still scores above the agent.
+    /// extrapolation at s = +3 runs past the expert's own reward; with them, no
+    /// state scores above the expert's, and the expert still scores above the agent.
     #[test]
-    fn background_states_hold_the_reward_near_zero_off_the_data() {
+    fn background_states_cap_the_reward_off_the_data_at_the_experts() {
+        let expert_states = Tensor::from_slice(&[1.0f32]).view([1, 1]);
         let states = Tensor::from_slice(&[1.0f32, 1.0, -1.0, -1.0]).view([4, 1, 1]).expand([4, 5, 1], false).contiguous();
         let h = Tensor::from_slice(&[2.0f32, 2.0, -2.0, -2.0]).view([4, 1]).expand([4, 5], false);
         let probe = Tensor::from_slice(&[1.0f32, -1.0, 3.0, -3.0]).view([4, 1]);
@@ -292,7 +296,8 @@ mod tests {
             for _ in 0..300 {
                 let mut loss = covariance_loss(&h, &reward.forward(&states));
                 if let Some(b) = &background {
-                    loss = loss + background_penalty(&reward.forward(&draw_background(b, &mut rng)), b.weight * per_state_spread(&h));
+                    let cap = f64::try_from(reward.forward(&expert_states).mean(Kind::Float).detach()).unwrap();
+                    loss = loss + background_penalty(&reward.forward(&draw_background(b, &mut rng)), cap, b.weight * per_state_spread(&h));
                 }
                 opt.minimize(&loss);
             }
@@ -302,7 +307,8 @@ mod tests {
         let held = fit(Some(Background { low: vec![-3.0], high: vec![3.0], weight: 1.0, states: 200 }));
         assert!(plain[2] > plain[0], "without background the tilt runs on past the expert: {plain:?}");
         assert!(held[0] > held[1] + 1.0, "the expert still scores above the agent: {held:?}");
-        assert!(held[2].abs() < plain[2].abs() / 2.0 && held[3].abs() < plain[3].abs() / 2.0, "held {held:?} vs plain {plain:?}");
+        let gap = held[0] - held[1];
+        assert!(held[2] < held[0] + 0.1 * gap && held[3] < held[0], "nothing off the data above the expert: held {held:?} vs plain {plain:?}");
     }
 
     /// With `normalize_obs`, the reward SAC sees and the manifest's statistics are
