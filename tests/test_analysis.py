@@ -11,6 +11,7 @@ import struct
 import tomllib
 
 from conftest import cli, connected_workers, wait_final, wait_for
+from specs import edit_spec
 from test_irl_pipeline import collect_dataset, irl_smoke_spec, submit
 
 from stirl.v1 import jobs_pb2
@@ -40,10 +41,7 @@ episodes = 2
 
 def tiny_irl_spec(dataset_id: str) -> str:
     """The smoke ST-IRL job at an even smaller budget (200 SAC steps per iteration, 2 eval episodes)."""
-    text = (irl_smoke_spec(dataset_id).replace("[sac]\n", "[sac]\nlearning_starts = 200\n")
-            .replace("[irl]\n", "[irl]\nsac_steps_per_iter = 200\n").replace("episodes = 10", "episodes = 2"))
-    assert all(s in text for s in ["learning_starts = 200", "sac_steps_per_iter = 200", "episodes = 2"]), text
-    return text
+    return edit_spec(irl_smoke_spec(dataset_id), {"eval.episodes": 2}, add={"sac.learning_starts": 200, "irl.sac_steps_per_iter": 200})
 
 
 def png_size(path) -> tuple[int, int]:

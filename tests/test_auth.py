@@ -11,6 +11,7 @@ from pathlib import Path
 import grpc
 import pytest
 from conftest import BIN, EXAMPLES, Server, Worker, cli, connected_workers, make_cert, wait_for
+from specs import edit_spec
 
 from stirl.v1 import jobs_pb2
 from stirl_worker.proto.stirl.v1 import worker_pb2
@@ -116,7 +117,7 @@ def test_a_job_trains_end_to_end_over_tls(tls_server, tmp_path):
     try:
         wait_for(lambda: connected_workers(tls_server) == 1, 60, "the TLS worker to connect")
         spec = tmp_path / "tls.toml"
-        spec.write_text((EXAMPLES / "sac" / "inverted_pendulum.toml").read_text().replace("total_env_steps = 30000", "total_env_steps = 3000"))
+        spec.write_text(edit_spec(EXAMPLES / "sac" / "inverted_pendulum.toml", {"total_env_steps": 3000}))
         result = cli(tls_server, "submit", str(spec), "--watch", timeout=300)
         assert result.returncode == 0, result.stderr
         assert "succeeded" in result.stdout

@@ -9,6 +9,7 @@ import grpc
 import numpy as np
 from conftest import BIN, EXAMPLES, cli, connected_workers, get_job, wait_for
 from raw_session import INVERTED_PENDULUM, RawSession
+from specs import edit_spec
 from stirl.v1 import jobs_pb2
 from stirl_worker.proto.stirl.v1 import worker_pb2
 
@@ -24,18 +25,16 @@ def spec_with(tmp_path, name: str, text: str):
 def test_bad_specs_are_refused_with_the_field_named(server, start_worker, tmp_path):
     start_worker("w0")
     wait_for(lambda: connected_workers(server) == 1, 60, "the worker to connect")
-    good = SPEC.read_text()
-
-    unknown_env = cli(server, "submit", str(spec_with(tmp_path, "a.toml", good.replace("InvertedPendulum-v5", "InvertedPendulum-v99"))))
+    unknown_env = cli(server, "submit", str(spec_with(tmp_path, "a.toml", edit_spec(SPEC, {"env": "InvertedPendulum-v99"}))))
     assert unknown_env.returncode == 1
     assert "invalid job spec: env: no connected worker can make `InvertedPendulum-v99` (similar: " in unknown_env.stderr
     assert "InvertedPendulum-v5" in unknown_env.stderr.split("similar:")[1]
 
-    negative_lr = cli(server, "submit", str(spec_with(tmp_path, "b.toml", good.replace("lr = 0.001", "lr = -0.001"))))
+    negative_lr = cli(server, "submit", str(spec_with(tmp_path, "b.toml", edit_spec(SPEC, {"sac.lr": -0.001}))))
     assert negative_lr.returncode == 1
     assert "invalid job spec: sac.lr: must be a positive number, got -0.001" in negative_lr.stderr
 
-    unknown_field = cli(server, "submit", str(spec_with(tmp_path, "c.toml", good.replace("[sac]", "[sac]\nlearning_rate = 0.1"))))
+    unknown_field = cli(server, "submit", str(spec_with(tmp_path, "c.toml", edit_spec(SPEC, add={"sac.learning_rate": 0.1}))))
     assert unknown_field.returncode == 1
     assert "unknown field `learning_rate`" in unknown_field.stderr
 
@@ -65,7 +64,7 @@ def test_bad_batches_are_refused_and_the_job_goes_on(server, start_worker, tmp_p
     rogue = RawSession(server, "rogue", env=INVERTED_PENDULUM)
     try:
         wait_for(lambda: connected_workers(server) == 1, 30, "the rogue worker to connect")
-        spec = spec_with(tmp_path, "s.toml", SPEC.read_text().replace("total_env_steps = 30000", "total_env_steps = 3000"))
+        spec = spec_with(tmp_path, "s.toml", edit_spec(SPEC, {"total_env_steps": 3000}))
         job_id = cli(server, "submit", str(spec)).stdout.strip()
         assign = rogue.collect_assign()
         rogue.expect("credits")
@@ -106,7 +105,7 @@ def test_output_into_a_closed_pipe_ends_quietly(server):
 def test_collect_from_a_job_without_an_evaluated_checkpoint_names_the_field(server, tmp_path):
     source = cli(server, "submit", str(SPEC)).stdout.strip()  # no worker: it never evaluates
     spec = tmp_path / "collect.toml"
-    spec.write_text((EXAMPLES / "collect" / "point_maze.toml").read_text().replace("EXPERT_JOB_ID", source))
+    spec.write_text(edit_spec(EXAMPLES / "collect" / "point_maze.toml", {"collect.job": source}))
     out = cli(server, "submit", str(spec))
     assert out.returncode == 1
     assert out.stderr.strip() == f"error: invalid job spec: collect.job: job `{source}` has no evaluated checkpoint yet", out.stderr
@@ -114,7 +113,7 @@ def test_collect_from_a_job_without_an_evaluated_checkpoint_names_the_field(serv
 
 def test_a_job_for_an_env_no_worker_has_says_why_it_waits_then_fails(server, start_worker, tmp_path):
     spec = tmp_path / "unknown_env.toml"
-    spec.write_text(SPEC.read_text().replace('env = "InvertedPendulum-v5"', 'env = "NoSuchEnv-v0"'))
+    spec.write_text(edit_spec(SPEC, {"env": "NoSuchEnv-v0"}))
     job_id = cli(server, "submit", str(spec)).stdout.strip()  # no worker yet: accepted
     wait_for(lambda: get_job(server, job_id).reason == "waiting for a worker that can make `NoSuchEnv-v0`", 30, "the waiting reason")
     start_worker("w0")

@@ -23,6 +23,7 @@ from collections import Counter
 
 from conftest import EXAMPLES, cli, connected_workers, get_job, read_jsonl, wait_final, wait_for
 from point_maze_eval import best_on_fresh_seeds, final_evaluation
+from specs import edit_spec
 from test_irl_pipeline import submit
 
 from stirl.v1 import jobs_pb2
@@ -59,7 +60,7 @@ def test_an_irl_job_survives_two_server_kills_and_still_learns(server, start_wor
     dataset = out.stdout.split()[0]
 
     irl_spec = tmp_path / "irl.toml"
-    irl_spec.write_text(IRL_EXAMPLE.read_text().replace("DATASET_ID", dataset))
+    irl_spec.write_text(edit_spec(IRL_EXAMPLE, {"dataset": dataset}))
     job_id = submit(server, irl_spec)
     for kill, after in enumerate(KILL_AFTER, start=1):
         # Kill once a checkpoint past `after` iterations is on disk.
@@ -104,7 +105,7 @@ def test_sigterm_checkpoints_and_the_next_start_resumes(server, start_worker, tm
     start_worker("w0")
     wait_for(lambda: connected_workers(server) == 1, 60, "the worker to connect")
     spec = tmp_path / "pendulum.toml"
-    spec.write_text((EXAMPLES / "sac" / "inverted_pendulum.toml").read_text().replace("total_env_steps = 30000", "total_env_steps = 8000"))
+    spec.write_text(edit_spec(EXAMPLES / "sac" / "inverted_pendulum.toml", {"total_env_steps": 8000}))
     job_id = submit(server, spec)
     wait_for(lambda: get_job(server, job_id).progress.env_steps >= 3000, 120, "3000 env steps")
 

@@ -23,6 +23,7 @@ from pathlib import Path
 import grpc
 import pytest
 from conftest import BIN, EXAMPLES, ROOT, Server, Worker, _venv_bin, cli, connected_workers, wait_final, wait_for
+from specs import edit_spec
 
 from stirl.v1 import jobs_pb2, jobs_pb2_grpc
 
@@ -113,11 +114,10 @@ def test_the_compose_deployment_trains_a_job_with_tokens(tmp_path, monkeypatch):
 
         spec = tmp_path / "pendulum.toml"
         spec.write_text(
-            (EXAMPLES / "sac" / "inverted_pendulum.toml")
-            .read_text()
-            .replace("total_env_steps = 30000", f"total_env_steps = {BUDGET_STEPS}")
-            .replace("every_steps = 5000", "every_steps = 2000")
-            .replace("episodes = 5", "episodes = 2")
+            edit_spec(
+                EXAMPLES / "sac" / "inverted_pendulum.toml",
+                {"total_env_steps": BUDGET_STEPS, "eval.every_steps": 2000, "eval.episodes": 2},
+            )
         )
         submitted = cli(server, "submit", str(spec))  # with STIRL_CLIENT_TOKEN, as docs/deploy.md says
         assert submitted.returncode == 0, submitted.stderr

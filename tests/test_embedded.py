@@ -3,11 +3,12 @@
 from __future__ import annotations
 
 from conftest import EXAMPLES, cli
+from specs import edit_spec
 
 
 def test_stirl_run_trains_a_job_and_shuts_everything_down(tmp_path):
     spec = tmp_path / "short.toml"
-    spec.write_text((EXAMPLES / "sac" / "inverted_pendulum.toml").read_text().replace("total_env_steps = 30000", "total_env_steps = 3000"))
+    spec.write_text(edit_spec(EXAMPLES / "sac" / "inverted_pendulum.toml", {"total_env_steps": 3000}))
     data = tmp_path / "data"
     done = cli(None, "run", str(spec), "--workers", "1", "--data-dir", str(data), timeout=300)
     assert done.returncode == 0, done.stderr[-3000:]

@@ -24,6 +24,28 @@ import grpc
 import numpy as np
 import pytest
 from conftest import FINAL, Server, Worker, cli, connected_workers, get_job, metric_value, read_jsonl, wait_final, wait_for
+from http2_frames import (
+    ACK,
+    DATA,
+    END_HEADERS,
+    END_STREAM,
+    FRAME_HEADER_BYTES,
+    GOAWAY,
+    H2_PREFACE,
+    HEADERS,
+    METHOD_POST,
+    PING,
+    RST_STREAM,
+    SCHEME_HTTP,
+    SETTINGS,
+    WINDOW_UPDATE,
+    grpc_message,
+    grpc_messages,
+    h2_frame,
+    hpack_indexed,
+    hpack_literal,
+    parse_frame_header,
+)
 from raw_session import POINT_MAZE, MiB, RawSession
 
 from stirl.v1 import jobs_pb2
@@ -373,7 +395,7 @@ def test_bad_sessions_get_errors_while_a_real_job_runs(tmp_path):
         # 4. Garbage that is not even HTTP/2, and an HTTP/2 preface followed by garbage frames.
         junk = random.Random(7).randbytes(64 * 1024)
         tcp_garbage(server, junk)
-        tcp_garbage(server, b"PRI * HTTP/2.0\r\n\r\nSM\r\n\r\n" + junk)
+        tcp_garbage(server, H2_PREFACE + junk)
 
         job = wait_final(server, job_id, 300)
         assert job.state == jobs_pb2.JOB_STATE_SUCCEEDED, job.reason
@@ -548,30 +570,15 @@ def test_an_eval_of_another_policy_version_is_refused_and_runs_again_on_the_one_
 
 WATCHERS = 20
 RSS_HEADROOM_MIB = 200
-H2_PREFACE = b"PRI * HTTP/2.0\r\n\r\nSM\r\n\r\n"
-DATA, HEADERS, RST_STREAM, SETTINGS, PING, GOAWAY, WINDOW_UPDATE = 0, 1, 3, 4, 6, 7, 8
-END_STREAM, ACK, END_HEADERS = 0x1, 0x1, 0x4
-
-
-def h2_frame(kind: int, flags: int, stream: int, payload: bytes = b"") -> bytes:
-    return len(payload).to_bytes(3, "big") + bytes([kind, flags]) + stream.to_bytes(4, "big") + payload
-
-
-def hpack_literal(name: str, value: str) -> bytes:
-    """A header as an HPACK literal without indexing, new name, no Huffman coding."""
-    def string(text: str) -> bytes:
-        raw = text.encode()
-        assert len(raw) < 127, "one-byte HPACK lengths only"
-        return bytes([len(raw)]) + raw
-    return b"\x00" + string(name) + string(value)
 
 
 class UnreadWatchClient:
-    """WatchJob streams on a hand-made HTTP/2 connection that stops reading its socket once
-    the requests are out: it never grants more than HTTP/2's initial 64 KiB window, so
-    whatever the server has for these streams beyond that stays in the server. (grpcio
-    is no good for this: its transport keeps reading, and growing its windows, while the
-    application reads nothing.) `drain` reads everything at last."""
+    """WatchJob streams on a hand-made HTTP/2 connection (frames from http2_frames.py)
+    that stops reading its socket once the requests are out: it never grants more than
+    HTTP/2's initial 64 KiB window, so whatever the server has for these streams beyond
+    that stays in the server. (grpcio is no good for this: its transport keeps reading,
+    and growing its windows, while the application reads nothing.) `drain` reads
+    everything at last."""
 
     def __init__(self, server: Server, job_id: str, streams: int):
         host, port = server.addr.rsplit(":", 1)
@@ -584,23 +591,23 @@ class UnreadWatchClient:
                 self.sock.sendall(h2_frame(SETTINGS, ACK, 0))
                 break
         request = jobs_pb2.WatchJobRequest(id=job_id).SerializeToString()
-        block = b"\x83\x86" + b"".join(hpack_literal(k, v) for k, v in [  # :method POST, :scheme http
+        block = hpack_indexed(METHOD_POST) + hpack_indexed(SCHEME_HTTP) + b"".join(hpack_literal(k, v) for k, v in [
             (":path", "/stirl.v1.JobService/WatchJob"), (":authority", server.addr), ("content-type", "application/grpc"),
             ("te", "trailers"), ("authorization", f"Bearer {server.client_token}")])
         self.ids = [1 + 2 * i for i in range(streams)]
         for sid in self.ids:
             self.sock.sendall(h2_frame(HEADERS, END_HEADERS, sid, block)
-                              + h2_frame(DATA, END_STREAM, sid, b"\x00" + len(request).to_bytes(4, "big") + request))
+                              + h2_frame(DATA, END_STREAM, sid, grpc_message(request)))
 
     def _frame(self) -> tuple[int, int, int, bytes]:
-        while len(self.buffer) < 9 or len(self.buffer) < 9 + int.from_bytes(self.buffer[:3], "big"):
+        while len(self.buffer) < FRAME_HEADER_BYTES or len(self.buffer) < FRAME_HEADER_BYTES + parse_frame_header(self.buffer)[0]:
             chunk = self.sock.recv(1 << 16)
             if not chunk:
                 raise ConnectionError("the server closed the connection")
             self.buffer += chunk
-        size = int.from_bytes(self.buffer[:3], "big")
-        kind, flags, sid = self.buffer[3], self.buffer[4], int.from_bytes(self.buffer[5:9], "big") & 0x7FFFFFFF
-        payload, self.buffer = self.buffer[9:9 + size], self.buffer[9 + size:]
+        size, kind, flags, sid = parse_frame_header(self.buffer)
+        end = FRAME_HEADER_BYTES + size
+        payload, self.buffer = self.buffer[FRAME_HEADER_BYTES:end], self.buffer[end:]
         return kind, flags, sid, payload
 
     def drain(self, timeout: float) -> dict[int, list[jobs_pb2.JobEvent]]:
@@ -623,14 +630,7 @@ class UnreadWatchClient:
                 raise AssertionError("the server sent GOAWAY")
             if kind == PING and not flags & ACK:
                 self.sock.sendall(h2_frame(PING, ACK, 0, payload))
-        events = {}
-        for sid, raw in data.items():
-            events[sid] = []
-            while raw:
-                size = int.from_bytes(raw[1:5], "big")
-                events[sid].append(jobs_pb2.JobEvent.FromString(raw[5:5 + size]))
-                raw = raw[5 + size:]
-        return events
+        return {sid: [jobs_pb2.JobEvent.FromString(m) for m in grpc_messages(raw)] for sid, raw in data.items()}
 
     def close(self) -> None:
         self.sock.close()

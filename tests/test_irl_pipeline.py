@@ -11,9 +11,9 @@ from __future__ import annotations
 
 import json
 import math
-import re
 
 from conftest import EXAMPLES, cli, connected_workers, wait_final, wait_for
+from specs import edit_spec
 
 from stirl.v1 import jobs_pb2
 
@@ -27,8 +27,7 @@ def submit(server, path) -> str:
 def smoke_expert(server, tmp_path) -> jobs_pb2.Job:
     """The PointMaze expert example at a smoke budget (3 000 steps), finished."""
     expert_spec = tmp_path / "expert.toml"
-    expert_spec.write_text((EXAMPLES / "sac" / "point_maze_expert.toml").read_text()
-                           .replace("total_env_steps = 40000", "total_env_steps = 3000").replace("every_steps = 1000", "every_steps = 1500"))
+    expert_spec.write_text(edit_spec(EXAMPLES / "sac" / "point_maze_expert.toml", {"total_env_steps": 3000, "eval.every_steps": 1500}))
     expert = wait_final(server, submit(server, expert_spec), 300)
     assert expert.state == jobs_pb2.JOB_STATE_SUCCEEDED, expert.reason
     return expert
@@ -37,7 +36,7 @@ def smoke_expert(server, tmp_path) -> jobs_pb2.Job:
 def collect_dataset(server, tmp_path, expert_id: str) -> str:
     """Rolls the expert's best checkpoint out into a 1-trajectory dataset (the collect example); returns its id."""
     collect_spec = tmp_path / "collect.toml"
-    collect_spec.write_text((EXAMPLES / "collect" / "point_maze.toml").read_text().replace("EXPERT_JOB_ID", expert_id))
+    collect_spec.write_text(edit_spec(EXAMPLES / "collect" / "point_maze.toml", {"collect.job": expert_id}))
     collected = wait_final(server, submit(server, collect_spec), 120)
     assert collected.state == jobs_pb2.JOB_STATE_SUCCEEDED, collected.reason
     # Progress counts the episodes' env steps (1 x 100), not the spec's nominal RL budget.
@@ -47,8 +46,7 @@ def collect_dataset(server, tmp_path, expert_id: str) -> str:
 
 def irl_smoke_spec(dataset_id: str) -> str:
     """The ST-IRL PointMaze example on `dataset_id` at a smoke budget (2 iterations, 20 critic steps)."""
-    base = (EXAMPLES / "irl" / "point_maze_st_irl.toml").read_text().replace("DATASET_ID", dataset_id)
-    return re.sub(r"(?m)^iterations = \d+$", "iterations = 2", base).replace("disc_iters = 200", "disc_iters = 20")
+    return edit_spec(EXAMPLES / "irl" / "point_maze_st_irl.toml", {"dataset": dataset_id, "irl.iterations": 2, "irl.disc_iters": 20})
 
 
 def test_collect_then_every_irl_algorithm_runs(server, start_worker, tmp_path):
@@ -67,9 +65,9 @@ def test_collect_then_every_irl_algorithm_runs(server, start_worker, tmp_path):
     base = irl_smoke_spec(dataset_id)
     variants = {
         "st-irl": base,
-        "st-irl-gp": base.replace('constraint = "weight-clip"', 'constraint = "gradient-penalty"').replace('optimizer = "rmsprop"', 'optimizer = "adam"'),
-        "maxent-irl": base.replace('algorithm = "st-irl"', 'algorithm = "maxent-irl"').replace('constraint = "weight-clip"\n', ""),
-        "f-irl": base.replace('algorithm = "st-irl"', 'algorithm = "f-irl"').replace('constraint = "weight-clip"', 'divergence = "js"').replace('optimizer = "rmsprop"', 'optimizer = "adam"'),
+        "st-irl-gp": edit_spec(base, {"irl.constraint": "gradient-penalty", "critic.optimizer": "adam"}),
+        "maxent-irl": edit_spec(base, {"algorithm": "maxent-irl"}, remove=["irl.constraint"]),
+        "f-irl": edit_spec(base, {"algorithm": "f-irl", "critic.optimizer": "adam"}, add={"irl.divergence": "js"}, remove=["irl.constraint"]),
     }
     irl_jobs = {}
     for name, text in variants.items():
@@ -100,9 +98,9 @@ def test_collect_then_every_irl_algorithm_runs(server, start_worker, tmp_path):
     # The replay-based baselines (§5), from their examples at a smoke budget.
     for algorithm in ("gail", "f_max_rkl"):
         spec = tmp_path / f"{algorithm}.toml"
-        spec.write_text((EXAMPLES / "irl" / f"point_maze_{algorithm}.toml").read_text().replace("DATASET_ID", dataset_id)
-                        .replace("total_env_steps = 30000", "total_env_steps = 2500").replace("every_steps = 5000", "every_steps = 1000")
-                        .replace("[sac]\n", "[sac]\nlearning_starts = 1000\n"))
+        spec.write_text(edit_spec(EXAMPLES / "irl" / f"point_maze_{algorithm}.toml",
+                                  {"dataset": dataset_id, "total_env_steps": 2500, "eval.every_steps": 1000},
+                                  add={"sac.learning_starts": 1000}))
         job = wait_final(server, submit(server, spec), 300)
         assert job.state == jobs_pb2.JOB_STATE_SUCCEEDED, f"{algorithm}: {job.reason}"
         assert job.progress.env_steps == 2500
@@ -116,17 +114,16 @@ def test_collect_then_every_irl_algorithm_runs(server, start_worker, tmp_path):
 
     check_transfer(server, tmp_path, irl_jobs["st-irl"], expert.id)
 
-    # Bad input: named field, nothing stored.
+    # Bad input: named field, nothing stored. (edit_spec refuses a key the example no longer has.)
     before = len(server.jobs.ListJobs(jobs_pb2.ListJobsRequest()).jobs)
     for edit, message in [
-        (("expert_trajs = 1", "expert_trajs = 5"), f"expert_trajs: 5 is more than the 1 trajectories in dataset `{dataset_id}`"),
-        (('algorithm = "st-irl"', 'algorithm = "dqn-irl"'), "algorithm: unknown algorithm `dqn-irl`; expected one of: st-irl, maxent-irl, f-irl, f-max-rkl, gail"),
-        (("clip = 0.5", "clip = 0.0"), "critic.clip: must be a positive number, got 0"),
-        ((f'dataset = "{dataset_id}"', 'dataset = "d-missing"'), "dataset: no dataset `d-missing`"),
+        ({"expert_trajs": 5}, f"expert_trajs: 5 is more than the 1 trajectories in dataset `{dataset_id}`"),
+        ({"algorithm": "dqn-irl"}, "algorithm: unknown algorithm `dqn-irl`; expected one of: st-irl, maxent-irl, f-irl, f-max-rkl, gail"),
+        ({"critic.clip": 0.0}, "critic.clip: must be a positive number, got 0"),
+        ({"dataset": "d-missing"}, "dataset: no dataset `d-missing`"),
     ]:
-        assert edit[0] in base, f"the example no longer has `{edit[0]}` to break"
         spec = tmp_path / "bad.toml"
-        spec.write_text(base.replace(*edit))
+        spec.write_text(edit_spec(base, edit))
         out = cli(server, "submit", str(spec))
         assert out.returncode == 1 and message in out.stderr, out.stderr
     assert len(server.jobs.ListJobs(jobs_pb2.ListJobsRequest()).jobs) == before
@@ -161,7 +158,7 @@ def check_transfer(server, tmp_path, reward_job: str, expert_job: str) -> None:
     assert dataset.HasField("success_rate") and 0.0 <= dataset.success_rate < 0.2, dataset
 
     # The transfer example's placeholder, filled in; then five refusals.
-    text = (EXAMPLES / "transfer" / "point_maze_iv.toml").read_text().replace("REWARD_CHECKPOINT", reward_job)
+    text = edit_spec(EXAMPLES / "transfer" / "point_maze_iv.toml", {"reward.checkpoint": reward_job})
     before = len(server.jobs.ListJobs(jobs_pb2.ListJobsRequest()).jobs)
     for env, reference, message in [
         ("Hopper-v5", reward_job, f"reward.checkpoint: `{reward_job}` scores 4-wide observations (learned on `stirl/PointMaze-v0`), but `Hopper-v5` observes 11"),
@@ -171,7 +168,7 @@ def check_transfer(server, tmp_path, reward_job: str, expert_job: str) -> None:
         ("stirl/PointMazeIV-v0", f"{reward_job}/step-0000000001", "has no checkpoint `step-0000000001` with reward.safetensors"),
     ]:
         bad = tmp_path / "bad-transfer.toml"
-        bad.write_text(text.replace('env = "stirl/PointMazeIV-v0"', f'env = "{env}"').replace(f'checkpoint = "{reward_job}"', f'checkpoint = "{reference}"'))
+        bad.write_text(edit_spec(text, {"env": env, "reward.checkpoint": reference}))
         out = cli(server, "submit", str(bad))
         assert out.returncode == 1 and message in out.stderr, (message, out.stderr)
     assert len(server.jobs.ListJobs(jobs_pb2.ListJobsRequest()).jobs) == before, "a refused transfer left a job behind"

@@ -7,6 +7,7 @@ from __future__ import annotations
 import json
 
 from conftest import EXAMPLES, cli, connected_workers, get_job, metric_value, read_jsonl, wait_final, wait_for
+from specs import edit_spec
 
 from stirl.v1 import jobs_pb2
 
@@ -72,7 +73,7 @@ def test_sac_learns_inverted_pendulum_with_two_workers(server, start_worker):
 
 def test_a_killed_worker_loses_its_lease_and_a_restarted_one_rejoins(server, start_worker, tmp_path):
     spec = tmp_path / "short.toml"
-    spec.write_text(SPEC.read_text().replace("total_env_steps = 30000", "total_env_steps = 8000"))
+    spec.write_text(edit_spec(SPEC, {"total_env_steps": 8000}))
     w0 = start_worker("w0")
     start_worker("w1")
     wait_for(lambda: connected_workers(server) == 2, 60, "2 workers to connect")
