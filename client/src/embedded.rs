@@ -11,7 +11,7 @@ use std::time::{Duration, Instant};
 use stirl_proto::v1::{CancelJobRequest, GetJobRequest, Job, ListJobsRequest};
 use stirl_server::api::auth::Secret;
 use stirl_server::api::job_api::is_final;
-use stirl_server::jobs::runtime::lock;
+use stirl_server::learn::link::lock;
 use stirl_server::server::{RunningServer, SecurityArgs, ServerArgs};
 use tokio::process::{Child, Command};
 

@@ -102,7 +102,7 @@ fn error_chain(e: &dyn std::error::Error) -> String {
 /// Reads and parses a TOML job spec; unknown keys are refused by name.
 pub fn read_spec(path: &std::path::Path) -> anyhow::Result<JobSpec> {
     let text = std::fs::read_to_string(path).map_err(|e| anyhow::anyhow!("cannot read {}: {e}", path.display()))?;
-    stirl_server::jobs::spec::parse_toml(&text).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))
+    stirl_server::spec::parse_toml(&text).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))
 }
 
 /// Writes `value` as pretty JSON, atomically.

@@ -13,7 +13,7 @@ use tch::{nn, Device, Tensor};
 pub fn load_reward(bytes: &[u8], obs_dim: i64, shape: &RewardShape) -> anyhow::Result<(nn::VarStore, RewardNet)> {
     let vs = nn::VarStore::new(Device::Cpu);
     let net = RewardNet::new(&vs.root(), obs_dim, shape);
-    let tensors = stirl_server::learn::weights::from_safetensors(bytes).context("reward.safetensors")?;
+    let tensors = stirl_server::nn::weights::from_safetensors(bytes).context("reward.safetensors")?;
     let vars = vs.variables();
     if let Some(extra) = tensors.keys().find(|k| !vars.contains_key(*k)) {
         anyhow::bail!("reward.safetensors holds `{extra}`, which the reward network (fc1, fc2, fc3) does not have");
@@ -68,7 +68,7 @@ pub async fn fetch(client: &mut Client, job_id: &str, checkpoint: &str) -> anyho
         serde_json::from_slice(&download_artifact(client, job_id, &format!("checkpoints/{checkpoint}/manifest.json")).await?).context("manifest.json")?;
     let reward = manifest.reward.clone().with_context(|| format!("checkpoint {checkpoint} has no reward section in its manifest"))?;
     let bytes = download_artifact(client, job_id, &format!("checkpoints/{checkpoint}/reward.safetensors")).await?;
-    let (vs, net) = load_reward(&bytes, manifest.obs_dim as i64, &reward.shape())?;
+    let (vs, net) = load_reward(&bytes, manifest.obs_dim as i64, &stirl_server::irl::nets::RewardShape::of(&reward))?;
     let norm = ObsNorm::for_reward(&reward, manifest.obs_dim, Device::Cpu).map_err(|e| anyhow::anyhow!("checkpoint {checkpoint}: {e}"))?;
     Ok(LearnedReward { manifest, reward, vs, net, norm })
 }
@@ -76,7 +76,7 @@ pub async fn fetch(client: &mut Client, job_id: &str, checkpoint: &str) -> anyho
 #[cfg(test)]
 mod tests {
     use super::*;
-    use stirl_server::irl::nets::RewardBound;
+    use stirl_server::store::checkpoint::RewardBound;
 
     #[test]
     fn a_saved_reward_net_loads_and_scores_like_the_original() {
@@ -84,7 +84,7 @@ mod tests {
         let shape = |hidden| RewardShape { hidden, bound: RewardBound::Tanh, inputs: None };
         let net = RewardNet::new(&vs.root(), 3, &shape(8));
         let named: Vec<(String, Tensor)> = vs.variables().into_iter().collect();
-        let bytes = stirl_server::learn::weights::to_safetensors(&named, None).unwrap();
+        let bytes = stirl_server::nn::weights::to_safetensors(&named, None).unwrap();
         let (_vs2, loaded) = load_reward(&bytes, 3, &shape(8)).unwrap();
         let states = [0.1f32, -0.2, 0.3, 1.0, 2.0, -3.0];
         let want: Vec<f64> =

@@ -174,12 +174,12 @@ pub(crate) mod tests {
     #[test]
     fn collect_specs_follow_the_job_and_validate() {
         let irl = "kind = \"irl\"\nname = \"maze\"\nenv = \"stirl/PointMaze-v0\"\ndataset = \"d-1\"\nhorizon = 100\nseed = 4\n";
-        let resolved = stirl_server::jobs::spec::resolve(&stirl_server::jobs::spec::parse_toml(irl).unwrap(), None).unwrap();
+        let resolved = stirl_server::spec::resolve(&stirl_server::spec::parse_toml(irl).unwrap(), None).unwrap();
         let job = Job { id: "j-1".into(), name: "maze".into(), spec: Some(JobSpec::from(&resolved)), ..Default::default() };
         let random = collect_spec(&job, "maze-random".into(), &Source::Random, 3);
         let policy = collect_spec(&job, "maze-policy".into(), &Source::Policy { checkpoint: "step-0000000100".into(), deterministic: false }, 3);
         for (spec, name) in [(&random, "maze-random"), (&policy, "maze-policy")] {
-            let r = stirl_server::jobs::spec::resolve(spec, None).unwrap();
+            let r = stirl_server::spec::resolve(spec, None).unwrap();
             assert_eq!((r.name.as_str(), r.env.as_str(), r.horizon, r.seed), (name, "stirl/PointMaze-v0", 100, 4));
         }
         let c = policy.collect.unwrap();

@@ -111,7 +111,7 @@ pub fn summarise(per_seed: &[Vec<Row>]) -> Vec<Summary> {
 
 /// The ST-IRL job of seed `seed` on `dataset`, with an optional iteration count.
 pub fn irl_spec(dataset: &str, seed: u32, iterations: Option<u32>) -> anyhow::Result<JobSpec> {
-    let mut spec = stirl_server::jobs::spec::parse_toml(IRL_SPEC).map_err(|e| anyhow::anyhow!("examples/demo/point_maze_st_irl.toml: {e}"))?;
+    let mut spec = stirl_server::spec::parse_toml(IRL_SPEC).map_err(|e| anyhow::anyhow!("examples/demo/point_maze_st_irl.toml: {e}"))?;
     spec.dataset = Some(dataset.to_string());
     spec.seed = Some(seed as u64);
     spec.name = Some(format!("st-irl-seed{seed}"));
@@ -124,7 +124,7 @@ pub fn irl_spec(dataset: &str, seed: u32, iterations: Option<u32>) -> anyhow::Re
 /// The transfer phase's jobs of seed `seed` for every variant: `stirl transfer`'s
 /// plans from the base spec, on the reward of irl job `reward`.
 pub fn transfer_plans(reward: &str, seed: u32, steps: Option<u64>, variants: &[String]) -> anyhow::Result<Vec<transfer::EnvJobs>> {
-    let mut base = stirl_server::jobs::spec::parse_toml(TRANSFER_SPEC).map_err(|e| anyhow::anyhow!("examples/demo/point_maze_transfer.toml: {e}"))?;
+    let mut base = stirl_server::spec::parse_toml(TRANSFER_SPEC).map_err(|e| anyhow::anyhow!("examples/demo/point_maze_transfer.toml: {e}"))?;
     base.seed = Some(seed as u64);
     if steps.is_some() {
         base.total_env_steps = steps;
@@ -144,7 +144,7 @@ pub fn check(opt: &Options<'_>) -> anyhow::Result<()> {
     let mut specs = vec![irl_spec("d-check", 0, opt.irl_iterations)?];
     specs.extend(transfer_plans("j-check", 0, opt.transfer_steps, &opt.variants)?.into_iter().map(|p| p.transfer));
     for spec in &specs {
-        stirl_server::jobs::spec::resolve(spec, None).map_err(|e| anyhow::anyhow!("invalid budget: {e}"))?;
+        stirl_server::spec::resolve(spec, None).map_err(|e| anyhow::anyhow!("invalid budget: {e}"))?;
     }
     Ok(())
 }
@@ -405,7 +405,7 @@ mod tests {
     #[test]
     fn the_specs_validate_with_their_seed_and_overrides() {
         let irl = irl_spec("d-1", 3, Some(2)).unwrap();
-        let r = stirl_server::jobs::spec::resolve(&irl, None).unwrap();
+        let r = stirl_server::spec::resolve(&irl, None).unwrap();
         assert_eq!((r.env.as_str(), irl.dataset.as_deref(), r.seed), (SOURCE_ENV, Some("d-1"), 3));
         assert_eq!(irl.irl.unwrap().iterations, Some(2));
         let variants: Vec<String> = VARIANTS.iter().map(|v| v.to_string()).collect();
@@ -414,7 +414,7 @@ mod tests {
         for p in &plans {
             assert_eq!(p.transfer.reward.as_ref().and_then(|r| r.checkpoint.as_deref()), Some("j-1"));
             for spec in [&p.transfer, &p.true_reward, &p.random] {
-                assert_eq!(stirl_server::jobs::spec::resolve(spec, None).unwrap().seed, 3);
+                assert_eq!(stirl_server::spec::resolve(spec, None).unwrap().seed, 3);
             }
             assert_eq!((p.transfer.total_env_steps, p.true_reward.total_env_steps), (Some(1500), Some(1500)));
         }

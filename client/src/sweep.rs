@@ -10,7 +10,7 @@
 use crate::{grpc, progress, state_name, Client};
 use anyhow::Context;
 use stirl_proto::v1::{CancelJobRequest, JobSpec, SubmitJobRequest};
-use stirl_server::jobs::spec::{parse_toml, resolve};
+use stirl_server::spec::{parse_toml, resolve};
 
 /// One `--set KEY=V1,V2,...`.
 #[derive(Debug, Clone, PartialEq)]
@@ -86,7 +86,7 @@ fn parse(text: &str) -> Result<JobSpec, String> {
     parse_toml(text).map_err(|full| toml::from_str::<JobSpec>(text).err().map(|e| e.message().to_string()).unwrap_or(full))
 }
 
-/// Validates offline, as `stirl_server::jobs::spec::resolve` does at submit,
+/// Validates offline, as `stirl_server::spec::resolve` does at submit,
 /// except what only the server knows: the dataset of an `irl` job and whether a
 /// CUDA `learner.device` exists there (the check runs as if it were "cpu").
 fn validate(spec: &JobSpec) -> Result<(), String> {

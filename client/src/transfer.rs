@@ -222,7 +222,7 @@ mod tests {
 
     #[test]
     fn plans_three_jobs_that_differ_only_where_they_must() {
-        let base = stirl_server::jobs::spec::parse_toml(DEFAULT_BASE).unwrap();
+        let base = stirl_server::spec::parse_toml(DEFAULT_BASE).unwrap();
         let p = plan(&base, "j-abc", "stirl/PointMazeII-v0").unwrap();
         assert_eq!(p.transfer.env, "stirl/PointMazeII-v0");
         assert_eq!(p.transfer.reward.as_ref().and_then(|r| r.checkpoint.as_deref()), Some("j-abc"));
@@ -234,7 +234,7 @@ mod tests {
         assert_eq!(p.random.collect.as_ref().and_then(|c| c.episodes), Some(10));
         // Every planned spec passes the server's own validation.
         for spec in [&p.transfer, &p.true_reward, &p.random] {
-            stirl_server::jobs::spec::resolve(spec, None).unwrap();
+            stirl_server::spec::resolve(spec, None).unwrap();
         }
         let collect = JobSpec { kind: "collect".into(), ..base };
         assert!(plan(&collect, "j", "e").unwrap_err().to_string().contains("must be an rl job"));

@@ -6,7 +6,9 @@ pub mod irl;
 pub mod jobs;
 pub mod learn;
 pub mod metrics;
+pub mod nn;
 pub mod server;
+pub mod spec;
 pub mod store;
 
 /// Logs to stderr, filtered by `RUST_LOG` (else `default`, e.g. "info").

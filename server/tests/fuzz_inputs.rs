@@ -59,7 +59,7 @@ fn bump(c: &AtomicU64) {
 mod spec_fuzz {
     use super::*;
     use stirl_proto::v1::JobSpec;
-    use stirl_server::jobs::spec::{parse_device, parse_toml, resolve, Algorithm, JobKind, ResolvedSpec, RewardSource, SpecError};
+    use stirl_server::spec::{parse_device, parse_toml, resolve, Algorithm, JobKind, ResolvedSpec, RewardSource, SpecError};
 
     /// How a field's value is plausibly written.
     #[derive(Clone, Copy, Debug)]
@@ -644,7 +644,7 @@ fn fuzz_spec_wire_values() {
     let big = prop_oneof![Just(u64::MAX), Just(i64::MAX as u64), Just(i64::MAX as u64 + 1), (i64::MAX as u64..=u64::MAX), any::<u64>(), 1u64..10_000_000];
     let input = (spec_fuzz::doc(), proptest::collection::vec((0..spec_fuzz::WIRE_U64.len(), big), 1..3));
     check("spec/wire-u64", 3_000, input, &[("parsed", &stats.parsed), ("resolved", &stats.resolved)], |(doc, sets)| {
-        let Ok(mut wire) = stirl_server::jobs::spec::parse_toml(&doc.render()) else { return Ok(()) };
+        let Ok(mut wire) = stirl_server::spec::parse_toml(&doc.render()) else { return Ok(()) };
         bump(&stats.parsed);
         for (i, v) in sets {
             (spec_fuzz::WIRE_U64[i].1)(&mut wire, v);
@@ -661,7 +661,7 @@ mod batch_fuzz {
     use super::*;
     use stirl_proto::v1::{Trajectory, TransitionBatch};
     use stirl_server::api::batch::{BatchError, MAX_ROWS};
-    use stirl_server::jobs::runtime::EnvInfo;
+    use stirl_server::learn::link::EnvInfo;
 
     pub fn le(v: &[f32]) -> Vec<u8> {
         v.iter().flat_map(|x| x.to_le_bytes()).collect()
@@ -1095,7 +1095,7 @@ fn fuzz_batch_protobuf_bytes() {
     check("batch/protobuf-bytes", 6_000, input, &[("prost-decoded", &decoded), ("accepted", &accepted)], |((bytes, env), od, ad)| {
         let Ok(b) = stirl_proto::v1::TransitionBatch::decode(bytes.as_slice()) else { return Ok(()) };
         bump(&decoded);
-        let env = env.unwrap_or(stirl_server::jobs::runtime::EnvInfo { obs_dim: od, act_dim: ad, max_episode_steps: 0 });
+        let env = env.unwrap_or(stirl_server::learn::link::EnvInfo { obs_dim: od, act_dim: ad, max_episode_steps: 0 });
         if check_batch(&b, &env)? {
             bump(&accepted);
         }
@@ -1107,7 +1107,7 @@ fn fuzz_batch_protobuf_bytes() {
 fn fuzz_trajectory() {
     use batch_fuzz::*;
     use prost::Message;
-    use stirl_server::jobs::runtime::EnvInfo;
+    use stirl_server::learn::link::EnvInfo;
     let (accepted, refused) = (AtomicU64::new(0), AtomicU64::new(0));
     // Good trajectories, damaged ones, and wild headers (huge steps and widths).
     let good = (good_trajectory(), Just(Vec::new())).boxed();
@@ -1382,8 +1382,8 @@ fn listing(dir: &std::path::Path) -> Vec<String> {
 #[test]
 fn fuzz_dataset_import() {
     use dataset_fuzz::*;
-    use stirl_server::jobs::runtime::EnvInfo;
     use stirl_server::jobs::service::{Service, ServiceConfig};
+    use stirl_server::learn::link::EnvInfo;
     let data = tempfile::tempdir().unwrap();
     let service = Service::open(ServiceConfig {
         data_dir: data.path().to_path_buf(),

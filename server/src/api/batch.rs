@@ -2,7 +2,7 @@
 //!
 //! A batch is accepted whole or refused whole, with a reason the worker logs.
 
-use crate::jobs::runtime::{DecodedBatch, EnvInfo, EpisodeData};
+use crate::learn::link::{DecodedBatch, EnvInfo, EpisodeData};
 use stirl_proto::v1::{Trajectory, TransitionBatch};
 
 /// Most transitions in one batch; with Ant's 105-wide observations that is far

@@ -1,7 +1,7 @@
 //! `stirl.v1.JobService`: the client API.
 
 use crate::jobs::service::Service;
-use crate::jobs::state::JobState;
+use crate::store::job_state::JobState;
 use std::pin::Pin;
 use std::sync::Arc;
 use stirl_proto::v1::job_service_server::JobService;
@@ -45,7 +45,7 @@ pub fn is_final(job: &Job) -> bool {
 impl JobApi {
     /// The env's shapes, from a connected worker (at most 30 s). An env the worker
     /// cannot make is INVALID_ARGUMENT, prefixed with `what`.
-    async fn describe(&self, env: &str, what: &'static str) -> Result<crate::jobs::runtime::EnvInfo, Status> {
+    async fn describe(&self, env: &str, what: &'static str) -> Result<crate::learn::link::EnvInfo, Status> {
         let probe = self.service.probe_env(env, what)?;
         tokio::time::timeout(std::time::Duration::from_secs(30), probe)
             .await

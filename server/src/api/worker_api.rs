@@ -1,10 +1,11 @@
 //! `stirl.v1.WorkerService`: one bidirectional session per worker process.
 
 use super::batch;
-use crate::jobs::runtime::{lock, EnvInfo, EvalOutcome, JobRuntime, LearnerMsg, RolloutKind};
+use crate::jobs::runtime::JobRuntime;
 use crate::jobs::service::Service;
-use crate::jobs::state::JobState;
 use crate::jobs::workers::{Pending, Worker};
+use crate::learn::link::{lock, EnvInfo, EvalOutcome, LearnerMsg, RolloutKind};
+use crate::store::job_state::JobState;
 use std::sync::atomic::Ordering;
 use std::sync::Arc;
 use std::time::{Duration, Instant};
@@ -193,7 +194,7 @@ fn on_batch(service: &Arc<Service>, session: u64, b: TransitionBatch) {
     }
 }
 
-fn accept(job: &JobRuntime, d: crate::jobs::runtime::DecodedBatch) {
+fn accept(job: &JobRuntime, d: crate::learn::link::DecodedBatch) {
     let n = d.n as u64;
     if job.to_learner(LearnerMsg::Batch(d)) {
         job.counters.received.fetch_add(n, Ordering::Relaxed);

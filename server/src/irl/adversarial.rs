@@ -7,8 +7,8 @@ use super::discriminator::{bce_loss, AdversarialReward};
 use super::nets::TanhMlp;
 use super::obs_norm::{maybe_apply, ObsNorm};
 use super::wasserstein::gradient_penalty;
-use crate::jobs::spec::{Algorithm, IrlSettings};
-use crate::learn::optim::{copy_named, OptimConfig, Optimizer};
+use crate::nn::optim::{copy_named, OptimConfig, Optimizer};
+use crate::spec::{Algorithm, IrlSettings};
 use rand::Rng;
 use std::collections::HashMap;
 use tch::{nn, Device, Kind, Tensor};
@@ -81,13 +81,13 @@ impl AdversarialTrainer {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::jobs::spec::resolve;
+    use crate::spec::resolve;
     use rand::SeedableRng;
     use stirl_proto::v1::JobSpec;
 
     fn settings(algorithm: &str) -> IrlSettings {
         let text = format!("kind = \"irl\"\nenv = \"Hopper-v5\"\ndataset = \"d\"\nhorizon = 4\nalgorithm = \"{algorithm}\"\n[critic]\nlr = 0.003\nhidden = 16");
-        let spec: JobSpec = crate::jobs::spec::parse_toml(&text).unwrap();
+        let spec: JobSpec = crate::spec::parse_toml(&text).unwrap();
         resolve(&spec, None).unwrap().irl.unwrap()
     }
 

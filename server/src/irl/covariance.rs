@@ -22,7 +22,7 @@ pub fn maxent_loss(agent_rewards: &Tensor, expert_rewards: &Tensor, horizon: i64
 mod tests {
     use super::*;
     use crate::irl::nets::RewardNet;
-    use crate::learn::optim::{OptimConfig, Optimizer};
+    use crate::nn::optim::{OptimConfig, Optimizer};
     use tch::{nn, Device};
 
     #[test]
@@ -46,7 +46,8 @@ mod tests {
     fn minimising_the_covariance_rewards_what_the_critic_scores_high() {
         tch::manual_seed(0);
         let vs = nn::VarStore::new(Device::Cpu);
-        let reward = RewardNet::new(&vs.root(), 1, &crate::irl::nets::RewardShape { hidden: 16, bound: crate::irl::nets::RewardBound::Clamp, inputs: None });
+        let reward =
+            RewardNet::new(&vs.root(), 1, &crate::irl::nets::RewardShape { hidden: 16, bound: crate::store::checkpoint::RewardBound::Clamp, inputs: None });
         let mut opt = Optimizer::new(&vs, OptimConfig::adam(1e-2));
         // 4 trajectories of 5 states: two at s = +1 (critic 2), two at s = -1 (critic -2).
         let states = Tensor::from_slice(&[1.0f32, 1.0, -1.0, -1.0]).view([4, 1, 1]).expand([4, 5, 1], false).contiguous();

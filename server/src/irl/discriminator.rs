@@ -2,6 +2,7 @@
 //! replay-based ones of f-MAX-RKL and GAIL (§5). Expert label 1, agent label 0,
 //! so at the optimum the logit is `ℓ(s) ≈ log ρE(s)/ρθ(s)`.
 
+use crate::spec::Divergence;
 use tch::Tensor;
 
 /// Mean binary cross-entropy over both samples, from logits.
@@ -11,15 +12,7 @@ pub fn bce_loss(expert_logits: &Tensor, agent_logits: &Tensor) -> Tensor {
     logits.binary_cross_entropy_with_logits::<Tensor>(&labels, None, None, tch::Reduction::Mean)
 }
 
-/// The f-divergence of f-IRL, which picks `h` in `t1 = -Σ h(ℓ)`.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
-#[serde(rename_all = "lowercase")]
-pub enum Divergence {
-    Fkl,
-    Rkl,
-    Js,
-}
-
+/// `h` of the f-divergence `spec::Divergence`: f-IRL's `t1 = -Σ h(ℓ)`.
 impl Divergence {
     pub fn h(self, logits: &Tensor) -> Tensor {
         match self {
@@ -52,7 +45,7 @@ impl AdversarialReward {
 mod tests {
     use super::*;
     use crate::irl::nets::ResNet;
-    use crate::learn::optim::{OptimConfig, Optimizer};
+    use crate::nn::optim::{OptimConfig, Optimizer};
     use tch::{nn, Device, Kind};
 
     fn t(v: &[f32]) -> Tensor {

@@ -3,12 +3,11 @@
 
 use crate::irl::nets::{RewardNet, RewardShape};
 use crate::irl::obs_norm::{maybe_apply, ObsNorm};
-use crate::jobs::service::Service;
 use crate::store::checkpoint::{Manifest, RewardManifest};
 use std::path::{Path, PathBuf};
 use tch::{nn, Device, Tensor};
 
-const REWARD_FILE: &str = "reward.safetensors";
+pub const REWARD_FILE: &str = "reward.safetensors";
 
 /// A reward checkpoint on disk: its folder and manifest.
 pub struct RewardCheckpoint {
@@ -17,23 +16,16 @@ pub struct RewardCheckpoint {
     pub reward: RewardManifest,
 }
 
-/// Finds `<job>` (its best checkpoint) or `<job>/<folder>`. Errors are spec problems
-/// of `reward.checkpoint`.
-pub fn locate(service: &Service, reference: &str) -> Result<RewardCheckpoint, String> {
-    let (job, folder) = match reference.split_once('/') {
-        Some((job, folder)) => (job, Some(folder)),
-        None => (reference, None),
-    };
-    let dir = service.checkpoint_dir(job, folder, REWARD_FILE).map_err(|e| match service.registry.job(job) {
-        Ok(None) => format!("no job `{job}`"),
-        _ => format!("`{reference}`: {e} (only irl jobs write learned rewards)"),
-    })?;
-    let manifest: Manifest = std::fs::read(dir.join("manifest.json"))
-        .map_err(|e| e.to_string())
-        .and_then(|b| serde_json::from_slice(&b).map_err(|e| e.to_string()))
-        .map_err(|e| format!("`{reference}`: unreadable manifest.json: {e}"))?;
-    let reward = manifest.reward.clone().ok_or_else(|| format!("`{reference}`: the checkpoint's manifest describes no learned reward"))?;
-    Ok(RewardCheckpoint { dir, manifest, reward })
+impl RewardCheckpoint {
+    /// Reads the manifest of the checkpoint folder `dir` that `reference` named.
+    pub fn read(dir: PathBuf, reference: &str) -> Result<Self, String> {
+        let manifest: Manifest = std::fs::read(dir.join("manifest.json"))
+            .map_err(|e| e.to_string())
+            .and_then(|b| serde_json::from_slice(&b).map_err(|e| e.to_string()))
+            .map_err(|e| format!("`{reference}`: unreadable manifest.json: {e}"))?;
+        let reward = manifest.reward.clone().ok_or_else(|| format!("`{reference}`: the checkpoint's manifest describes no learned reward"))?;
+        Ok(Self { dir, manifest, reward })
+    }
 }
 
 /// The family an env id belongs to, for the transfer check: the id without its
@@ -84,7 +76,7 @@ impl FrozenReward {
         if let Some(bad) = ckpt.reward.inputs.iter().flatten().find(|&&k| k >= obs_dim) {
             return Err(format!("{}: reward input {bad} is past the {obs_dim}-wide observation", ckpt.dir.join("manifest.json").display()));
         }
-        Ok(Self { norm, ..Self::from_file(&ckpt.dir.join(REWARD_FILE), obs_dim as i64, &ckpt.reward.shape(), device)? })
+        Ok(Self { norm, ..Self::from_file(&ckpt.dir.join(REWARD_FILE), obs_dim as i64, &RewardShape::of(&ckpt.reward), device)? })
     }
 
     fn from_file(path: &Path, obs_dim: i64, shape: &RewardShape, device: Device) -> Result<Self, String> {
@@ -104,8 +96,8 @@ impl FrozenReward {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::irl::nets::RewardBound;
-    use crate::learn::weights::to_safetensors;
+    use crate::nn::weights::to_safetensors;
+    use crate::store::checkpoint::RewardBound;
 
     #[test]
     fn families_ignore_namespace_version_and_variant() {

@@ -1,39 +1,14 @@
 //! The IRL networks, exactly as f-IRL defines them (docs/algorithms.md §4.1, §6).
 
-use crate::learn::init::linear;
+use crate::nn::init::linear;
+use crate::store::checkpoint::{RewardBound, RewardManifest};
 use tch::{nn, Tensor};
 
 /// Bound of the learned reward and of the discriminator logits.
 pub const OUTPUT_CLAMP: f64 = 10.0;
 
-/// How `r_θ`'s output is kept within ±10 (docs/algorithms.md, "The reward
-/// bound"). `Clamp` is f-IRL's hard clamp, whose gradient is zero outside the
-/// range; `Tanh` is `10 · tanh(x / 10)`, the same range with a gradient
-/// everywhere. Checkpoints written before the choice existed were clamped.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
-#[serde(rename_all = "lowercase")]
-pub enum RewardBound {
-    #[default]
-    Clamp,
-    Tanh,
-}
-
+/// `r_θ`'s bound (the enum lives with the manifest format, `store::checkpoint`).
 impl RewardBound {
-    pub fn parse(name: &str) -> Option<Self> {
-        match name {
-            "clamp" => Some(Self::Clamp),
-            "tanh" => Some(Self::Tanh),
-            _ => None,
-        }
-    }
-
-    pub fn name(self) -> &'static str {
-        match self {
-            Self::Clamp => "clamp",
-            Self::Tanh => "tanh",
-        }
-    }
-
     /// `x` bounded to ±10.
     pub fn apply(self, x: &Tensor) -> Tensor {
         match self {
@@ -51,6 +26,13 @@ pub struct RewardShape {
     pub bound: RewardBound,
     /// The observation coordinates `r_θ` reads (`reward.inputs`); `None`: all of them.
     pub inputs: Option<Vec<u32>>,
+}
+
+impl RewardShape {
+    /// What rebuilding `r_θ` needs besides the observation width, from its manifest.
+    pub fn of(reward: &RewardManifest) -> Self {
+        Self { hidden: reward.hidden as i64, bound: reward.bound, inputs: reward.inputs.clone() }
+    }
 }
 
 /// `r_θ(s)`: `Linear(d,h)` (no activation), `Linear(h,h)` + ReLU, `Linear(h,1)`,

@@ -4,12 +4,12 @@
 
 use super::covariance::{covariance_loss, maxent_loss};
 use super::discriminator::bce_loss;
-use super::nets::{ResNet, RewardNet, OUTPUT_CLAMP};
+use super::nets::{ResNet, RewardNet, RewardShape, OUTPUT_CLAMP};
 use super::obs_norm::{maybe_apply, ObsNorm};
 use super::wasserstein::{clip_weights, critic_loss, gradient_penalty};
-use crate::jobs::spec::{Algorithm, Background, Constraint, IrlSettings, RewardSource};
-use crate::learn::optim::{copy_named, OptimConfig, Optimizer, Rule};
 use crate::metrics::timing::timed;
+use crate::nn::optim::{copy_named, OptimConfig, Optimizer, Rule};
+use crate::spec::{Algorithm, Background, Constraint, IrlSettings, RewardSource};
 use crate::store::checkpoint::ObsNormStats;
 use rand::seq::index::sample;
 use rand::Rng;
@@ -69,7 +69,11 @@ impl IrlTrainer {
     pub fn new(settings: IrlSettings, expert: Tensor, device: Device) -> Self {
         let obs_dim = expert.size()[2];
         let reward_vs = nn::VarStore::new(device);
-        let reward = RewardNet::new(&reward_vs.root(), obs_dim, &settings.reward_shape());
+        let reward = RewardNet::new(
+            &reward_vs.root(),
+            obs_dim,
+            &RewardShape { hidden: settings.reward_hidden as i64, bound: settings.reward_bound, inputs: settings.reward_inputs.clone() },
+        );
         let reward_opt = Optimizer::new(&reward_vs, OptimConfig::adam(settings.reward_lr).with_weight_decay(settings.reward_weight_decay));
         let critic_vs = nn::VarStore::new(device);
         // The Wasserstein critic is unclamped; discriminator logits are clamped to ±10.
@@ -259,7 +263,7 @@ fn per_state_spread(h: &Tensor) -> f64 {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::jobs::spec::{parse_toml, resolve};
+    use crate::spec::{parse_toml, resolve};
     use rand::SeedableRng;
 
     fn settings(extra: &str) -> IrlSettings {
@@ -291,7 +295,8 @@ mod tests {
             tch::manual_seed(0);
             let mut rng = rand::rngs::StdRng::seed_from_u64(0);
             let vs = nn::VarStore::new(Device::Cpu);
-            let reward = RewardNet::new(&vs.root(), 1, &crate::irl::nets::RewardShape { hidden: 16, bound: crate::irl::nets::RewardBound::Tanh, inputs: None });
+            let reward =
+                RewardNet::new(&vs.root(), 1, &crate::irl::nets::RewardShape { hidden: 16, bound: crate::store::checkpoint::RewardBound::Tanh, inputs: None });
             let mut opt = Optimizer::new(&vs, OptimConfig::adam(1e-2));
             for _ in 0..300 {
                 let mut loss = covariance_loss(&h, &reward.forward(&states));

@@ -97,7 +97,7 @@ mod tests {
 
     #[test]
     fn a_trained_critic_scores_the_expert_higher_and_estimates_a_positive_distance() {
-        use crate::learn::optim::{OptimConfig, Optimizer};
+        use crate::nn::optim::{OptimConfig, Optimizer};
         tch::manual_seed(0);
         let vs = nn::VarStore::new(Device::Cpu);
         let critic = ResNet::new(&vs.root(), 2, 16, 3, None);

@@ -2,11 +2,12 @@
 //! and policy update. Keeping all scheduling decisions here, under one lock of
 //! the worker pool, makes them easy to reason about.
 
-use super::runtime::{lock, JobRuntime, Policy, RolloutKind};
+use super::runtime::JobRuntime;
 use super::service::Service;
-use super::spec::JobKind;
-use super::state::JobState;
 use super::workers::{CollectTask, Pending, Worker, WorkerPool};
+use crate::learn::link::{lock, Policy, RolloutKind};
+use crate::spec::JobKind;
+use crate::store::job_state::JobState;
 use std::sync::atomic::Ordering;
 use std::sync::Arc;
 use std::time::{Duration, Instant};

@@ -1,12 +1,17 @@
 //! The job service: the registry, the active jobs and the worker pool, and every
 //! operation the gRPC layer exposes. All methods are synchronous and short.
 
-use super::runtime::{lock, EnvInfo, JobRuntime, LearnerMsg};
-use super::spec::{self, JobKind, SpecError};
-use super::state::JobState;
+use super::runtime::JobRuntime;
 use super::workers::WorkerPool;
+use crate::irl::frozen::{RewardCheckpoint, REWARD_FILE};
+use crate::learn::collect::{self, CollectEnd};
+use crate::learn::host::LearnerHost;
+use crate::learn::learner::{self, Outcome};
+use crate::learn::link::{lock, EnvInfo, LearnerMsg};
 use crate::metrics::prometheus::ServerMetrics;
+use crate::spec::{self, JobKind, SpecError};
 use crate::store::atomic::write_atomic;
+use crate::store::job_state::JobState;
 use crate::store::registry::{now_ms, ArtifactRow, JobRow, Registry, RegistryError};
 use std::collections::HashMap;
 use std::path::PathBuf;
@@ -152,7 +157,7 @@ impl Service {
         self.check_env(&spec.env, "invalid job spec")?;
         if let Some(reference) = &spec.reward_checkpoint {
             let refuse = |problem| SpecError { field: "reward.checkpoint".into(), problem };
-            let ckpt = crate::irl::frozen::locate(self, reference).map_err(refuse)?;
+            let ckpt = self.reward_checkpoint(reference).map_err(refuse)?;
             let obs_dim = target.map(|t| t.obs_dim).ok_or_else(|| refuse("the target env's observation width is unknown".into()))?;
             crate::irl::frozen::check_fits(&ckpt, reference, &spec.env, obs_dim).map_err(refuse)?;
         }
@@ -279,11 +284,44 @@ impl Service {
         }
         self.metrics.jobs_running.inc();
         tracing::info!(job = %job.id, obs_dim = env.obs_dim, act_dim = env.act_dim, "learner starting");
-        let handle = match job.spec.kind {
-            JobKind::Collect => crate::learn::collect::spawn(self.clone(), job.clone(), env, rx),
-            JobKind::Rl | JobKind::Irl => crate::learn::learner::spawn(self.clone(), job.clone(), env, rx),
-        };
+        let handle = self.clone().spawn_learner(job.clone(), env, rx);
         lock(&self.learner_threads).push(handle);
+    }
+
+    /// The job's learner thread: it runs the job's kind of learner, catches a panic,
+    /// and records how the job ended. An interrupted job stays `running`, so the
+    /// next server start resumes it.
+    fn spawn_learner(self: Arc<Self>, job: Arc<JobRuntime>, env: EnvInfo, rx: std::sync::mpsc::Receiver<LearnerMsg>) -> std::thread::JoinHandle<()> {
+        std::thread::Builder::new()
+            .name(format!("learner-{}", job.id))
+            .spawn(move || {
+                let host: &dyn LearnerHost = self.as_ref();
+                let ended = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| match job.spec.kind {
+                    JobKind::Collect => collect::run(host, &job.link, &env, &rx).map(|end| match end {
+                        CollectEnd::Dataset(id) => Ended::Succeeded(format!("wrote dataset {id}")),
+                        CollectEnd::Cancelled => Ended::Cancelled,
+                        CollectEnd::Interrupted => Ended::Interrupted,
+                    }),
+                    JobKind::Rl | JobKind::Irl => learner::run(host, &job.link, &env, &rx).map(|outcome| match outcome {
+                        Outcome::Succeeded => Ended::Succeeded(String::new()),
+                        Outcome::Cancelled => Ended::Cancelled,
+                        Outcome::Interrupted(step) => {
+                            tracing::info!(job = %job.id, "checkpointed at env step {step}; the job resumes when the server starts again");
+                            Ended::Interrupted
+                        }
+                    }),
+                }));
+                let (state, reason) = match ended {
+                    Ok(Ok(Ended::Succeeded(reason))) => (JobState::Succeeded, reason),
+                    Ok(Ok(Ended::Cancelled)) => (JobState::Cancelled, "cancelled by request".to_string()),
+                    Ok(Ok(Ended::Interrupted)) => return,
+                    Ok(Err(e)) => (JobState::Failed, e),
+                    Err(panic) => (JobState::Failed, format!("learner crashed: {}", panic_message(&panic))),
+                };
+                self.metrics.updates_per_s.with_label_values(&[&job.id]).set(0.0);
+                self.finish(&job.id, state, &reason);
+            })
+            .expect("the OS can start a thread")
     }
 
     /// The one place a job's state changes; moves the state machine forbids are refused.
@@ -323,13 +361,14 @@ impl Service {
     }
 
     /// Records progress and sends an event to the job's watchers.
-    pub fn publish(&self, job: &JobRuntime, progress: Progress, metrics: Vec<stirl_proto::v1::MetricPoint>, best_eval: Option<f64>) {
-        if let Err(e) = self.registry.set_progress(&job.id, &progress, best_eval) {
-            tracing::warn!(job = %job.id, "cannot record progress: {e}");
+    pub fn publish(&self, id: &str, progress: Progress, metrics: Vec<stirl_proto::v1::MetricPoint>, best_eval: Option<f64>) {
+        if let Err(e) = self.registry.set_progress(id, &progress, best_eval) {
+            tracing::warn!(job = %id, "cannot record progress: {e}");
         }
+        let Some(job) = self.active_job(id) else { return };
         *lock(&job.progress) = progress;
         if job.events.receiver_count() > 0 {
-            if let Ok(wire) = self.job(&job.id) {
+            if let Ok(wire) = self.job(id) {
                 let _ = job.events.send(JobEvent { job: Some(wire), metrics });
             }
         }
@@ -405,6 +444,20 @@ impl Service {
         Ok(meta)
     }
 
+    /// Finds `<job>` (its best checkpoint) or `<job>/<folder>`, holding a learned
+    /// reward. Errors are problems of `reward.checkpoint`.
+    pub fn reward_checkpoint(&self, reference: &str) -> Result<RewardCheckpoint, String> {
+        let (job, folder) = match reference.split_once('/') {
+            Some((job, folder)) => (job, Some(folder)),
+            None => (reference, None),
+        };
+        let dir = self.checkpoint_dir(job, folder, REWARD_FILE).map_err(|e| match self.registry.job(job) {
+            Ok(None) => format!("no job `{job}`"),
+            _ => format!("`{reference}`: {e} (only irl jobs write learned rewards)"),
+        })?;
+        RewardCheckpoint::read(dir, reference)
+    }
+
     pub fn register_artifact(&self, job_id: &str, name: &str, kind: &str) -> Result<(), ServiceError> {
         let size = std::fs::metadata(self.run_dir(job_id).join(name))?.len();
         self.registry.put_artifact(&ArtifactRow { job_id: job_id.into(), name: name.into(), kind: kind.into(), size_bytes: size })?;
@@ -450,5 +503,64 @@ impl Service {
                 let _ = h.join();
             }
         }
+    }
+}
+
+/// How a learner thread ended, short of failing.
+enum Ended {
+    Succeeded(String),
+    Cancelled,
+    Interrupted,
+}
+
+fn panic_message(p: &Box<dyn std::any::Any + Send>) -> String {
+    p.downcast_ref::<String>().cloned().or_else(|| p.downcast_ref::<&str>().map(|s| s.to_string())).unwrap_or_else(|| "unknown panic".into())
+}
+
+impl LearnerHost for Service {
+    fn run_dir(&self, job: &str) -> PathBuf {
+        Service::run_dir(self, job)
+    }
+
+    fn datasets_dir(&self) -> PathBuf {
+        self.config.data_dir.join("datasets")
+    }
+
+    fn reward_checkpoint(&self, reference: &str) -> Result<RewardCheckpoint, String> {
+        Service::reward_checkpoint(self, reference)
+    }
+
+    fn checkpoint_dir(&self, job: &str, folder: Option<&str>, file: &str) -> Result<PathBuf, SpecError> {
+        Service::checkpoint_dir(self, job, folder, file)
+    }
+
+    fn register_artifact(&self, job: &str, name: &str, kind: &str) -> Result<(), String> {
+        Service::register_artifact(self, job, name, kind).map_err(|e| e.to_string())
+    }
+
+    fn forget_artifacts_under(&self, job: &str, folder: &str) -> Result<(), String> {
+        Service::forget_artifacts_under(self, job, folder).map_err(|e| e.to_string())
+    }
+
+    fn register_dataset(&self, meta: &crate::store::dataset::DatasetMeta) -> Result<(), String> {
+        self.registry.put_dataset(meta).map_err(|e| e.to_string())
+    }
+
+    fn workers_on(&self, job: &str) -> u32 {
+        Service::workers_on(self, job)
+    }
+
+    fn wake(&self) {
+        self.wake.notify_one();
+    }
+
+    fn publish(&self, job: &str, progress: Progress, metrics: Vec<stirl_proto::v1::MetricPoint>, best_eval: Option<f64>) {
+        Service::publish(self, job, progress, metrics, best_eval)
+    }
+
+    fn record_throughput(&self, job: &str, new_env_steps: u64, new_updates: u64, updates_per_s: f64) {
+        self.metrics.updates_per_s.with_label_values(&[job]).set(updates_per_s);
+        self.metrics.env_steps.with_label_values(&[job]).inc_by(new_env_steps);
+        self.metrics.updates.with_label_values(&[job]).inc_by(new_updates);
     }
 }

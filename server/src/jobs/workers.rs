@@ -5,7 +5,7 @@ use std::time::{Duration, Instant};
 use stirl_proto::v1::{server_message::Msg, ServerMessage};
 use tokio::sync::mpsc;
 
-use super::runtime::RolloutRequest;
+use crate::learn::link::RolloutRequest;
 
 pub type Outbox = mpsc::Sender<Result<ServerMessage, tonic::Status>>;
 
@@ -33,7 +33,7 @@ pub enum Pending {
     },
     /// A describe asked for outside any job (dataset import), answered through `reply`.
     Probe {
-        reply: tokio::sync::oneshot::Sender<Result<super::runtime::EnvInfo, String>>,
+        reply: tokio::sync::oneshot::Sender<Result<crate::learn::link::EnvInfo, String>>,
     },
     /// An EVAL or TRAJECTORIES task; `received` counts trajectories so far.
     Rollout {

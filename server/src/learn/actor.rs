@@ -3,7 +3,7 @@
 //! Variable names follow PyTorch's `state_dict` (`fc1.weight`, …, `mu.bias`,
 //! `log_std.bias`) because the Python worker evaluates these exact tensors in numpy.
 
-use super::init::linear;
+use crate::nn::init::linear;
 use tch::{nn, Tensor};
 
 /// Bounds of the log standard deviation, as in SB3 and CleanRL.

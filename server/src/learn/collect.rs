@@ -1,10 +1,9 @@
 //! The `collect` job: roll a policy checkpoint out on workers for N fixed-horizon
 //! episodes and write the demonstrations as a dataset (docs/algorithms.md §10).
 
-use crate::jobs::runtime::{lock, EnvInfo, EpisodeData, JobRuntime, LearnerMsg, Policy, RolloutKind, RolloutRequest};
-use crate::jobs::service::Service;
-use crate::jobs::spec::{CollectSettings, SpecError};
-use crate::jobs::state::JobState;
+use super::host::LearnerHost;
+use super::link::{EnvInfo, EpisodeData, JobLink, LearnerMsg, Policy, RolloutKind, RolloutRequest};
+use crate::spec::{CollectSettings, SpecError};
 use crate::store::checkpoint::Manifest;
 use crate::store::dataset::{self, DatasetMeta, Rollouts};
 use ndarray::{Array1, Array2, Array3};
@@ -13,38 +12,23 @@ use std::sync::mpsc::Receiver;
 use std::sync::Arc;
 use stirl_proto::v1::Progress;
 
-pub fn spawn(service: Arc<Service>, job: Arc<JobRuntime>, env: EnvInfo, rx: Receiver<LearnerMsg>) -> std::thread::JoinHandle<()> {
-    std::thread::Builder::new()
-        .name(format!("collect-{}", job.id))
-        .spawn(move || {
-            let (state, reason) = match run(&service, &job, &env, &rx) {
-                Ok(CollectEnd::Dataset(id)) => {
-                    tracing::info!(job = %job.id, dataset = %id, "dataset written");
-                    (JobState::Succeeded, format!("wrote dataset {id}"))
-                }
-                Ok(CollectEnd::Cancelled) => (JobState::Cancelled, "cancelled by request".into()),
-                Ok(CollectEnd::Interrupted) => return,
-                Err(e) => (JobState::Failed, e),
-            };
-            service.finish(&job.id, state, &reason);
-        })
-        .expect("the OS can start a thread")
-}
-
-enum CollectEnd {
+/// How a collect job ended, short of failing.
+pub enum CollectEnd {
+    /// The dataset's id.
     Dataset(String),
     Cancelled,
+    /// The server is shutting down; the job stays `running` and starts again with it.
     Interrupted,
 }
 
 /// The checkpoint folder a collect job rolls out: the named one, or the source job's best.
-pub fn checkpoint_dir(service: &Service, job: &str, checkpoint: Option<&str>) -> Result<PathBuf, SpecError> {
-    service.checkpoint_dir(job, checkpoint, "policy.safetensors").map_err(|e| SpecError { field: format!("collect.{}", e.field), ..e })
+pub fn checkpoint_dir(host: &dyn LearnerHost, job: &str, checkpoint: Option<&str>) -> Result<PathBuf, SpecError> {
+    host.checkpoint_dir(job, checkpoint, "policy.safetensors").map_err(|e| SpecError { field: format!("collect.{}", e.field), ..e })
 }
 
 /// Pushes the source checkpoint's policy as version 1; returns the dataset's source line.
-fn push_checkpoint(service: &Service, job: &JobRuntime, c: &CollectSettings, source: &str, env: &EnvInfo) -> Result<String, String> {
-    let dir = checkpoint_dir(service, source, c.checkpoint.as_deref()).map_err(|e| e.to_string())?;
+fn push_checkpoint(host: &dyn LearnerHost, job: &JobLink, c: &CollectSettings, source: &str, env: &EnvInfo) -> Result<String, String> {
+    let dir = checkpoint_dir(host, source, c.checkpoint.as_deref()).map_err(|e| e.to_string())?;
     let manifest: Manifest = serde_json::from_slice(&std::fs::read(dir.join("manifest.json")).map_err(|e| e.to_string())?).map_err(|e| e.to_string())?;
     if (manifest.obs_dim, manifest.act_dim) != (env.obs_dim, env.act_dim) {
         return Err(format!(
@@ -53,27 +37,28 @@ fn push_checkpoint(service: &Service, job: &JobRuntime, c: &CollectSettings, sou
         ));
     }
     let weights = std::fs::read(dir.join("policy.safetensors")).map_err(|e| e.to_string())?;
-    job.policy.send_replace(Policy { version: 1, weights: Arc::new(weights) });
+    job.publish_policy(Policy { version: 1, weights: Arc::new(weights) });
     let folder = dir.file_name().and_then(|f| f.to_str()).unwrap_or_default();
     Ok(format!("job {source} checkpoint {folder} ({})", if c.deterministic { "deterministic" } else { "stochastic" }))
 }
 
 /// Progress in env steps of the episodes asked for (`episodes × horizon`), so that
 /// `stirl watch` counts a collect job's real work, not the spec's nominal RL budget.
-fn publish_progress(service: &Service, job: &JobRuntime, done: &[EpisodeData], episodes: u32, horizon: u32) {
+fn publish_progress(host: &dyn LearnerHost, job: &JobLink, done: &[EpisodeData], episodes: u32, horizon: u32) {
     let returns = done.iter().map(|e| e.episode_return);
     let progress = Progress {
         env_steps: done.len() as u64 * horizon as u64,
         total_env_steps: episodes as u64 * horizon as u64,
         episodic_return: (!done.is_empty()).then(|| returns.sum::<f64>() / done.len() as f64),
-        workers: service.workers_on(&job.id),
+        workers: host.workers_on(&job.id),
         policy_version: job.policy.borrow().version,
         ..Progress::default()
     };
-    service.publish(job, progress, Vec::new(), None);
+    host.publish(&job.id, progress, Vec::new(), None);
 }
 
-fn run(service: &Service, job: &JobRuntime, env: &EnvInfo, rx: &Receiver<LearnerMsg>) -> Result<CollectEnd, String> {
+/// Runs a collect job to its end on the learner thread.
+pub fn run(host: &dyn LearnerHost, job: &JobLink, env: &EnvInfo, rx: &Receiver<LearnerMsg>) -> Result<CollectEnd, String> {
     let c = job.spec.collect.clone().ok_or("collect settings missing")?;
     let horizon = match (job.spec.horizon, env.max_episode_steps) {
         (0, 0) => return Err(format!("horizon: `{}` has no time limit; set horizon in the spec", job.spec.env)),
@@ -81,21 +66,21 @@ fn run(service: &Service, job: &JobRuntime, env: &EnvInfo, rx: &Receiver<Learner
     };
     // Workers act uniformly at random under policy version 0.
     let source = match &c.job {
-        Some(source) => push_checkpoint(service, job, &c, source, env)?,
+        Some(source) => push_checkpoint(host, job, &c, source, env)?,
         None => "uniformly random actions".to_string(),
     };
     let kind = RolloutKind::Trajectories { deterministic: c.deterministic, horizon };
     let policy = job.policy.borrow().clone();
-    lock(&job.rollouts).push_back(RolloutRequest { policy, episodes: c.episodes, seed: job.spec.seed, kind });
-    service.wake.notify_one();
+    job.request(RolloutRequest { policy, episodes: c.episodes, seed: job.spec.seed, kind });
+    host.wake();
 
     let mut episodes: Vec<EpisodeData> = Vec::new();
-    publish_progress(service, job, &episodes, c.episodes, horizon);
+    publish_progress(host, job, &episodes, c.episodes, horizon);
     while episodes.len() < c.episodes as usize {
         match rx.recv().map_err(|_| "the server dropped the job".to_string())? {
             LearnerMsg::Episode(e) => {
                 episodes.push(e);
-                publish_progress(service, job, &episodes, c.episodes, horizon);
+                publish_progress(host, job, &episodes, c.episodes, horizon);
             }
             LearnerMsg::Cancel => return Ok(CollectEnd::Cancelled),
             // Left `running`: the next server start rolls the episodes out again.
@@ -130,7 +115,7 @@ fn run(service: &Service, job: &JobRuntime, env: &EnvInfo, rx: &Receiver<Learner
         state_only: false,
         success_rate: successes.map(|s| s.iter().filter(|&&x| x).count() as f64 / n as f64),
     };
-    dataset::write(&service.config.data_dir.join("datasets"), &meta, &data).map_err(|e| e.to_string())?;
-    service.registry.put_dataset(&meta).map_err(|e| e.to_string())?;
+    dataset::write(&host.datasets_dir(), &meta, &data).map_err(|e| e.to_string())?;
+    host.register_dataset(&meta)?;
     Ok(CollectEnd::Dataset(id))
 }

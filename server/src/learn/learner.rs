@@ -2,23 +2,22 @@
 //! optimisers and the replay ring. It talks to the rest of the server through
 //! its message channel and the job's shared runtime only.
 
+use super::host::LearnerHost;
+use super::link::{DecodedBatch, EnvInfo, EpisodeData, EvalOutcome, JobLink, LearnerMsg, Policy, RolloutKind, RolloutRequest};
 use super::replay::{ReplayRing, Rows};
 use super::sac::{Losses, Sac, SacConfig};
-use super::weights::{from_safetensors, to_safetensors};
 use crate::irl::adversarial::AdversarialTrainer;
 use crate::irl::frozen::{self, FrozenReward};
 use crate::irl::trainer::{IrlLosses, IrlTrainer};
-use crate::jobs::runtime::{lock, DecodedBatch, EnvInfo, EpisodeData, EvalOutcome, JobRuntime, LearnerMsg, Policy, RolloutKind, RolloutRequest};
-use crate::jobs::service::Service;
-use crate::jobs::spec::parse_device;
-use crate::jobs::state::JobState;
 use crate::learn::resume::{self, ResumeState};
 use crate::metrics::rate::RateMeter;
 use crate::metrics::run_log::RunLog;
 use crate::metrics::timing::timed;
+use crate::nn::weights::{from_safetensors, to_safetensors};
+use crate::spec::parse_device;
 use crate::store::checkpoint::{self, Manifest, RewardManifest};
 use rand::SeedableRng;
-use std::collections::VecDeque;
+use std::collections::{BTreeMap, VecDeque};
 use std::sync::atomic::Ordering;
 use std::sync::mpsc::{Receiver, RecvTimeoutError, TryRecvError};
 use std::sync::Arc;
@@ -35,41 +34,19 @@ const RATE_WINDOW: Duration = Duration::from_secs(5);
 /// Keep this many checkpoints besides the best one.
 const KEEP_CHECKPOINTS: usize = 3;
 
-pub fn spawn(service: Arc<Service>, job: Arc<JobRuntime>, env: EnvInfo, rx: Receiver<LearnerMsg>) -> std::thread::JoinHandle<()> {
-    std::thread::Builder::new()
-        .name(format!("learner-{}", job.id))
-        .spawn(move || {
-            let result = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| Learner::new(&service, &job, &env).and_then(|mut l| l.run(&rx))));
-            let (state, reason) = match result {
-                Ok(Ok(Outcome::Succeeded)) => (JobState::Succeeded, String::new()),
-                Ok(Ok(Outcome::Cancelled)) => (JobState::Cancelled, "cancelled by request".to_string()),
-                Ok(Ok(Outcome::Interrupted(step))) => {
-                    // The job stays running in the registry: the next server start resumes it.
-                    tracing::info!(job = %job.id, "checkpointed at env step {step}; the job resumes when the server starts again");
-                    return;
-                }
-                Ok(Err(e)) => (JobState::Failed, e),
-                Err(panic) => (JobState::Failed, format!("learner crashed: {}", panic_message(&panic))),
-            };
-            service.metrics.updates_per_s.with_label_values(&[&job.id]).set(0.0);
-            service.finish(&job.id, state, &reason);
-        })
-        .expect("the OS can start a thread")
-}
-
-fn panic_message(p: &Box<dyn std::any::Any + Send>) -> String {
-    p.downcast_ref::<String>().cloned().or_else(|| p.downcast_ref::<&str>().map(|s| s.to_string())).unwrap_or_else(|| "unknown panic".into())
-}
-
-enum Outcome {
+/// How a learner ended, short of failing.
+#[derive(Debug)]
+pub enum Outcome {
     Succeeded,
     Cancelled,
+    /// The server is shutting down: checkpointed at this env step, and left
+    /// `running` so that the next server start resumes it.
     Interrupted(u64),
 }
 
 struct Learner<'a> {
-    service: &'a Arc<Service>,
-    job: &'a Arc<JobRuntime>,
+    host: &'a dyn LearnerHost,
+    job: &'a JobLink,
     env: EnvInfo,
     sac: Sac,
     ring: ReplayRing,
@@ -90,7 +67,10 @@ struct Learner<'a> {
     last_eval: Option<f64>,
     last_success_rate: Option<f64>,
     /// Evaluations out on workers, by policy version.
-    evals_out: std::collections::HashMap<u64, EvalOut>,
+    evals_out: BTreeMap<u64, EvalOut>,
+    /// Results that came back before an evaluation asked for earlier: they wait,
+    /// so that evaluation rows are logged in step order.
+    evals_back: BTreeMap<u64, EvalOutcome>,
     recent_returns: VecDeque<f64>,
     lags: Vec<u64>,
     last_losses: Losses,
@@ -145,8 +125,13 @@ impl IterationClock {
     }
 }
 
+/// Runs an rl or irl job's learner to its end on the calling thread.
+pub fn run(host: &dyn LearnerHost, job: &JobLink, env: &EnvInfo, rx: &Receiver<LearnerMsg>) -> Result<Outcome, String> {
+    Learner::new(host, job, env)?.run(rx)
+}
+
 impl<'a> Learner<'a> {
-    fn new(service: &'a Arc<Service>, job: &'a Arc<JobRuntime>, env: &EnvInfo) -> Result<Self, String> {
+    fn new(host: &'a dyn LearnerHost, job: &'a JobLink, env: &EnvInfo) -> Result<Self, String> {
         let spec = &job.spec;
         let device = parse_device(&spec.learner.device).map_err(|e| format!("learner.device: {e}"))?;
         if spec.learner.threads > 0 {
@@ -168,8 +153,8 @@ impl<'a> Learner<'a> {
             None => None,
         };
         let keep_rows = resume.as_ref().map(|(_, s)| s.metrics_rows);
-        let log = RunLog::open(&service.run_dir(&job.id), keep_rows).map_err(|e| format!("cannot open the metric files: {e}"))?;
-        let expert = spec.irl.as_ref().map(|s| expert_states(service, s, env)).transpose()?;
+        let log = RunLog::open(&host.run_dir(&job.id), keep_rows).map_err(|e| format!("cannot open the metric files: {e}"))?;
+        let expert = spec.irl.as_ref().map(|s| expert_states(&host.datasets_dir(), s, env)).transpose()?;
         let (irl, adversarial) = match (&spec.irl, expert) {
             (Some(settings), Some(expert)) if settings.algorithm.is_adversarial() => (None, Some(AdversarialTrainer::new(settings, &expert, device))),
             (Some(settings), Some(expert)) => {
@@ -187,14 +172,14 @@ impl<'a> Learner<'a> {
         };
         let frozen_reward = match &spec.reward_checkpoint {
             Some(reference) => {
-                let ckpt = frozen::locate(service, reference).map_err(|e| format!("reward.checkpoint: {e}"))?;
+                let ckpt = host.reward_checkpoint(reference).map_err(|e| format!("reward.checkpoint: {e}"))?;
                 frozen::check_fits(&ckpt, reference, &spec.env, env.obs_dim).map_err(|e| format!("reward.checkpoint: {e}"))?;
                 Some(FrozenReward::load(&ckpt, device)?)
             }
             None => None,
         };
         let mut learner = Self {
-            service,
+            host,
             job,
             env: env.clone(),
             sac: Sac::new(config, env.obs_dim as i64, env.act_dim as i64, device),
@@ -211,7 +196,8 @@ impl<'a> Learner<'a> {
             best_eval: None,
             last_eval: None,
             last_success_rate: None,
-            evals_out: Default::default(),
+            evals_out: BTreeMap::new(),
+            evals_back: BTreeMap::new(),
             recent_returns: VecDeque::new(),
             lags: Vec::new(),
             last_losses: Losses::default(),
@@ -261,7 +247,7 @@ impl<'a> Learner<'a> {
         self.rng = rand::rngs::StdRng::seed_from_u64(reseed);
         tch::manual_seed(reseed as i64);
         let weights = to_safetensors(&self.sac.actor_state(), None).map_err(|e| e.to_string())?;
-        self.job.policy.send_replace(Policy { version: self.version, weights: Arc::new(weights) });
+        self.job.publish_policy(Policy { version: self.version, weights: Arc::new(weights) });
         self.job.counters.updates.store(self.updates, Ordering::Relaxed);
         let name = folder.file_name().and_then(|n| n.to_str()).unwrap_or_default();
         tracing::info!(job = %self.job.id, env_steps = self.steps, updates = self.updates, replay_rows = rows, "resumed from checkpoint {name}");
@@ -400,8 +386,8 @@ impl<'a> Learner<'a> {
         let bytes = to_safetensors(&self.sac.actor_state(), None).map_err(|e| e.to_string())?;
         self.version += 1;
         let policy = Policy { version: self.version, weights: Arc::new(bytes) };
-        self.job.policy.send_replace(policy.clone());
-        self.service.wake.notify_one();
+        self.job.publish_policy(policy.clone());
+        self.host.wake();
         Ok(policy)
     }
 
@@ -437,8 +423,8 @@ impl<'a> Learner<'a> {
         self.rollouts_requested += 1;
         let base = if kind == RolloutKind::Eval { 10_000_000 } else { 20_000_000 };
         let seed = self.job.spec.seed.wrapping_add(base + self.rollouts_requested * 1_000);
-        lock(&self.job.rollouts).push_back(RolloutRequest { policy, episodes, seed, kind });
-        self.service.wake.notify_one();
+        self.job.request(RolloutRequest { policy, episodes, seed, kind });
+        self.host.wake();
     }
 
     /// Ends the SAC phase of an IRL iteration once its env steps are in and paid for.
@@ -513,7 +499,7 @@ impl<'a> Learner<'a> {
             self.request_eval(policy);
         } else {
             self.job.counters.cap.fetch_add(settings.sac_steps_per_iter, Ordering::Relaxed);
-            self.service.wake.notify_one();
+            self.host.wake();
             if iteration % settings.eval_every == 0 {
                 let policy = self.push_policy()?;
                 self.request_eval(policy);
@@ -522,16 +508,30 @@ impl<'a> Learner<'a> {
         Ok(())
     }
 
-    /// Logs and checkpoints an evaluation; true when it was the final one.
+    /// Takes an evaluation's result; true when the final one has been logged.
+    /// Results are logged in the order their evaluations were asked for (workers
+    /// may finish them in any order, or die and have them re-run).
     fn on_eval(&mut self, e: EvalOutcome) -> Result<bool, String> {
-        // Logged at the env step the evaluated policy was taken at, and checkpointed
-        // with that policy: training goes on while the workers evaluate.
         // The server forwards only results for a pending eval task of the exact
         // version, so every result has its request; one without would have no step.
-        let Some(out) = self.evals_out.remove(&e.policy_version) else {
+        if !self.evals_out.contains_key(&e.policy_version) {
             tracing::warn!(job = %self.job.id, policy = e.policy_version, "ignoring an evaluation that was not asked for");
             return Ok(false);
-        };
+        }
+        self.evals_back.insert(e.policy_version, e);
+        let mut is_final = false;
+        while let Some(entry) = self.evals_out.first_entry() {
+            let Some(e) = self.evals_back.remove(entry.key()) else { break };
+            let out = entry.remove();
+            is_final |= self.log_eval(e, out)?;
+        }
+        Ok(is_final)
+    }
+
+    /// Logs and checkpoints an evaluation; true when it was the final one.
+    fn log_eval(&mut self, e: EvalOutcome, out: EvalOut) -> Result<bool, String> {
+        // Logged at the env step the evaluated policy was taken at, and checkpointed
+        // with that policy: training goes on while the workers evaluate.
         let step = out.step;
         let n = e.returns.len().max(1) as f64;
         let mean = e.returns.iter().sum::<f64>() / n;
@@ -624,7 +624,7 @@ impl<'a> Learner<'a> {
             manifest.files.push(("reward.safetensors".into(), "learned reward r_θ state_dict (fc1, fc2, fc3), bounded to ±10 as `reward.bound` says".into()));
             manifest.files.push(("irl.safetensors".into(), "reward, critic and their optimiser moments".into()));
             manifest.reward = self.job.spec.irl.as_ref().map(|s| RewardManifest {
-                algorithm: crate::jobs::spec::algorithm_name(s.algorithm).to_string(),
+                algorithm: crate::spec::algorithm_name(s.algorithm).to_string(),
                 hidden: s.reward_hidden,
                 dataset: s.dataset.clone(),
                 expert_trajs: s.expert_trajs,
@@ -646,7 +646,7 @@ impl<'a> Learner<'a> {
         files.extend(resume::files(&self.resume_state(), &self.ring)?);
         manifest.files.push((resume::STATE_FILE.into(), "counters and bookkeeping to resume the job".into()));
         manifest.files.push((resume::REPLAY_FILE.into(), format!("the newest replay rows (up to {}) to resume the job", resume::REPLAY_ROWS)));
-        let dir = self.service.run_dir(&self.job.id).join("checkpoints");
+        let dir = self.host.run_dir(&self.job.id).join("checkpoints");
         checkpoint::write(&dir, &manifest, &files).map_err(io)?;
         for file in files.iter().map(|(f, _)| f.as_str()).chain(["manifest.json"]) {
             let kind = match file {
@@ -654,11 +654,11 @@ impl<'a> Learner<'a> {
                 "reward.safetensors" => "reward",
                 _ => "checkpoint",
             };
-            self.service.register_artifact(&self.job.id, &format!("checkpoints/{folder}/{file}"), kind).map_err(|e| e.to_string())?;
+            self.host.register_artifact(&self.job.id, &format!("checkpoints/{folder}/{file}"), kind)?;
         }
         let best = self.best_eval.as_ref().map(|(_, f)| f.as_str());
         for gone in checkpoint::prune(&dir, KEEP_CHECKPOINTS, best).map_err(io)? {
-            self.service.forget_artifacts_under(&self.job.id, &format!("checkpoints/{gone}/")).map_err(|e| e.to_string())?;
+            self.host.forget_artifacts_under(&self.job.id, &format!("checkpoints/{gone}/"))?;
         }
         if let Some((_, best)) = &self.best_eval {
             crate::store::atomic::write_atomic(&dir.join("best.txt"), best.as_bytes()).map_err(io)?;
@@ -671,7 +671,7 @@ impl<'a> Learner<'a> {
         let (steps0, updates0) = std::mem::replace(&mut self.published, (self.steps, self.updates));
         self.last_publish = Instant::now();
 
-        let workers = self.service.workers_on(&self.job.id);
+        let workers = self.host.workers_on(&self.job.id);
         self.log.scalar("perf/updates_per_s", self.steps, updates_per_s)?;
         self.log.scalar("perf/env_steps_per_s", self.steps, env_steps_per_s)?;
         self.log.scalar("workers/connected", self.steps, workers as f64)?;
@@ -684,10 +684,7 @@ impl<'a> Learner<'a> {
         }
         self.log.flush()?;
 
-        let m = &self.service.metrics;
-        m.updates_per_s.with_label_values(&[&self.job.id]).set(updates_per_s);
-        m.env_steps.with_label_values(&[&self.job.id]).inc_by(self.steps - steps0);
-        m.updates.with_label_values(&[&self.job.id]).inc_by(self.updates - updates0);
+        self.host.record_throughput(&self.job.id, self.steps - steps0, self.updates - updates0, updates_per_s);
         let progress = Progress {
             env_steps: self.steps,
             total_env_steps: self.job.spec.total_env_steps,
@@ -701,16 +698,15 @@ impl<'a> Learner<'a> {
             policy_version: self.version,
         };
         let metrics = self.log.take_pending();
-        self.service.publish(self.job, progress, metrics, self.best_eval.as_ref().map(|((_, r), _)| *r));
+        self.host.publish(&self.job.id, progress, metrics, self.best_eval.as_ref().map(|((_, r), _)| *r));
         Ok(())
     }
 }
 
 /// The first `expert_trajs` trajectories of the job's dataset, `[N, T, d]`.
-fn expert_states(service: &Service, settings: &crate::jobs::spec::IrlSettings, env: &EnvInfo) -> Result<Tensor, String> {
-    let dir = service.config.data_dir.join("datasets");
-    let meta = crate::store::dataset::read_meta(&dir, &settings.dataset).map_err(|e| format!("dataset `{}`: {e}", settings.dataset))?;
-    let states = crate::store::dataset::read_states(&dir, &meta).map_err(|e| format!("dataset `{}`: {e}", settings.dataset))?;
+fn expert_states(dir: &std::path::Path, settings: &crate::spec::IrlSettings, env: &EnvInfo) -> Result<Tensor, String> {
+    let meta = crate::store::dataset::read_meta(dir, &settings.dataset).map_err(|e| format!("dataset `{}`: {e}", settings.dataset))?;
+    let states = crate::store::dataset::read_states(dir, &meta).map_err(|e| format!("dataset `{}`: {e}", settings.dataset))?;
     crate::store::dataset::check_states(&states, env.obs_dim, &meta.env).map_err(|e| format!("dataset `{}`: {e}", settings.dataset))?;
     let (_, t, d) = states.dim();
     let n = settings.expert_trajs as usize;
@@ -720,4 +716,215 @@ fn expert_states(service: &Service, settings: &crate::jobs::spec::IrlSettings, e
 
 fn io(e: std::io::Error) -> String {
     format!("run folder: {e}")
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::irl::frozen::RewardCheckpoint;
+    use crate::spec::{parse_toml, resolve, SpecError};
+    use crate::store::dataset::DatasetMeta;
+    use std::path::PathBuf;
+    use std::sync::mpsc::{channel, Sender};
+    use std::sync::Mutex;
+    use stirl_proto::v1::MetricPoint;
+
+    /// A host with a run folder in a temp dir that records what the learner asks of it.
+    struct TestHost {
+        dir: tempfile::TempDir,
+        artifacts: Mutex<Vec<String>>,
+        published: Mutex<Vec<Progress>>,
+    }
+
+    impl TestHost {
+        fn new() -> Self {
+            Self { dir: tempfile::tempdir().unwrap(), artifacts: Mutex::default(), published: Mutex::default() }
+        }
+    }
+
+    impl LearnerHost for TestHost {
+        /// Made on first use, as the service makes it at submit.
+        fn run_dir(&self, job: &str) -> PathBuf {
+            let dir = self.dir.path().join("runs").join(job);
+            std::fs::create_dir_all(&dir).unwrap();
+            dir
+        }
+        fn datasets_dir(&self) -> PathBuf {
+            self.dir.path().join("datasets")
+        }
+        fn reward_checkpoint(&self, reference: &str) -> Result<RewardCheckpoint, String> {
+            Err(format!("no job `{reference}`"))
+        }
+        fn checkpoint_dir(&self, job: &str, _: Option<&str>, _: &str) -> Result<PathBuf, SpecError> {
+            Err(SpecError { field: "job".into(), problem: format!("no job `{job}`") })
+        }
+        fn register_artifact(&self, _: &str, name: &str, _: &str) -> Result<(), String> {
+            self.artifacts.lock().unwrap().push(name.to_string());
+            Ok(())
+        }
+        fn forget_artifacts_under(&self, _: &str, folder: &str) -> Result<(), String> {
+            self.artifacts.lock().unwrap().retain(|a| !a.starts_with(folder));
+            Ok(())
+        }
+        fn register_dataset(&self, _: &DatasetMeta) -> Result<(), String> {
+            Ok(())
+        }
+        fn workers_on(&self, _: &str) -> u32 {
+            1
+        }
+        fn wake(&self) {}
+        fn publish(&self, _: &str, progress: Progress, _: Vec<MetricPoint>, _: Option<f64>) {
+            self.published.lock().unwrap().push(progress);
+        }
+        fn record_throughput(&self, _: &str, _: u64, _: u64, _: f64) {}
+    }
+
+    const ENV: EnvInfo = EnvInfo { obs_dim: 2, act_dim: 1, max_episode_steps: 10 };
+
+    /// A small rl job: 400 env steps, updates from step 100, an evaluation every 100.
+    fn link() -> JobLink {
+        let text = "kind = \"rl\"\nenv = \"Pendulum-v1\"\ntotal_env_steps = 400\nseed = 3\n\
+                    [sac]\nhidden = [8, 8]\nbatch_size = 16\nlearning_starts = 100\n\
+                    [eval]\nevery_steps = 100\nepisodes = 2\n[learner]\nthreads = 1\n";
+        JobLink::new("j-test".into(), resolve(&parse_toml(text).unwrap(), None).unwrap(), None)
+    }
+
+    /// `n` transitions of a made-up env whose reward is the first coordinate.
+    fn batch(n: usize, start: usize) -> LearnerMsg {
+        let obs: Vec<f32> = (0..2 * n).map(|i| ((start * 2 + i) % 7) as f32 / 7.0).collect();
+        LearnerMsg::Batch(DecodedBatch {
+            policy_version: 0,
+            n,
+            rewards: obs.iter().step_by(2).copied().collect(),
+            next_obs: obs.iter().rev().copied().collect(),
+            obs,
+            actions: (0..n).map(|i| (i % 3) as f32 - 1.0).collect(),
+            terminated: vec![0.0; n],
+            episode_returns: vec![],
+            episode_lengths: vec![],
+        })
+    }
+
+    /// Sends `batches` of 100 steps as the dispatcher grants them: the next only once
+    /// the learner has made the updates the rate limiter asks for.
+    fn feed(tx: &Sender<LearnerMsg>, link: &JobLink, batches: usize) {
+        for k in 0..batches {
+            tx.send(batch(100, 100 * k)).unwrap();
+            let due = link.limiter.updates_due(100 * (k as u64 + 1));
+            let started = Instant::now();
+            while link.counters.updates.load(Ordering::Relaxed) < due {
+                assert!(started.elapsed() < Duration::from_secs(60), "the learner stopped updating");
+                std::thread::sleep(Duration::from_millis(2));
+            }
+        }
+    }
+
+    fn eval_result(version: u64, ret: f64) -> LearnerMsg {
+        LearnerMsg::Eval(EvalOutcome { policy_version: version, returns: vec![ret, ret], lengths: vec![10, 10], successes: vec![], reached: vec![] })
+    }
+
+    /// Waits until the learner has asked for `n` rollouts in all; returns the new ones.
+    fn rollouts(link: &JobLink, n: usize) -> Vec<RolloutRequest> {
+        let started = Instant::now();
+        loop {
+            let queue: Vec<RolloutRequest> = crate::learn::link::lock(&link.rollouts).iter().cloned().collect();
+            if queue.len() >= n {
+                return queue;
+            }
+            assert!(started.elapsed() < Duration::from_secs(60), "the learner asked for {} rollouts, not {n}", queue.len());
+            std::thread::sleep(Duration::from_millis(5));
+        }
+    }
+
+    fn eval_rows(host: &TestHost) -> Vec<(u64, f64)> {
+        let text = std::fs::read_to_string(host.run_dir("j-test").join("metrics.jsonl")).unwrap();
+        text.lines()
+            .map(|l| serde_json::from_str::<serde_json::Value>(l).unwrap())
+            .filter(|r| r["tag"] == "eval/return")
+            .map(|r| (r["step"].as_u64().unwrap(), r["value"].as_f64().unwrap()))
+            .collect()
+    }
+
+    fn run_on_thread(
+        host: &std::sync::Arc<TestHost>,
+        link: &std::sync::Arc<JobLink>,
+    ) -> (Sender<LearnerMsg>, std::thread::JoinHandle<Result<Outcome, String>>) {
+        let (tx, rx) = channel();
+        let (host, link) = (host.clone(), link.clone());
+        (tx, std::thread::spawn(move || run(host.as_ref(), &link, &ENV, &rx)))
+    }
+
+    /// The whole life of an rl job against the test host: batches in, the updates
+    /// the rate limiter allows, evaluations asked for at every 100 steps, and the
+    /// final one ending the job, with the checkpoints registered as artifacts.
+    #[test]
+    fn an_rl_job_trains_evaluates_and_succeeds() {
+        let (host, link) = (std::sync::Arc::new(TestHost::new()), std::sync::Arc::new(link()));
+        let (tx, learner) = run_on_thread(&host, &link);
+        feed(&tx, &link, 4);
+        // Evaluations at steps 200 and 300 (none at 100: no update yet), then the final one at 400.
+        let asked = rollouts(&link, 3);
+        assert!(asked.iter().all(|r| r.kind == RolloutKind::Eval && r.episodes == 2), "{asked:?}");
+        for (i, r) in asked.iter().enumerate() {
+            tx.send(eval_result(r.policy.version, -(i as f64))).unwrap();
+        }
+        let ended = learner.join().unwrap();
+        assert!(matches!(ended, Ok(Outcome::Succeeded)), "{ended:?}");
+        assert_eq!(link.counters.updates.load(Ordering::Relaxed), link.limiter.final_updates());
+        let rows = eval_rows(&host);
+        assert_eq!(rows.iter().map(|r| r.1).collect::<Vec<_>>(), [0.0, -1.0, -2.0], "{rows:?}");
+        let artifacts = host.artifacts.lock().unwrap();
+        assert!(artifacts.iter().any(|a| a.ends_with("/policy.safetensors")), "{artifacts:?}");
+        assert!(host.published.lock().unwrap().last().is_some_and(|p| p.env_steps == 400 && p.eval_return == Some(-2.0)));
+    }
+
+    /// Workers can return evaluations out of order; the rows still go in step order,
+    /// each at the step of its own policy.
+    #[test]
+    fn evaluations_back_out_of_order_are_logged_in_step_order() {
+        let (host, link) = (std::sync::Arc::new(TestHost::new()), std::sync::Arc::new(link()));
+        let (tx, learner) = run_on_thread(&host, &link);
+        feed(&tx, &link, 4);
+        let asked = rollouts(&link, 3);
+        for (i, r) in asked.iter().enumerate().rev() {
+            tx.send(eval_result(r.policy.version, i as f64)).unwrap();
+        }
+        let ended = learner.join().unwrap();
+        assert!(matches!(ended, Ok(Outcome::Succeeded)), "{ended:?}");
+        let rows = eval_rows(&host);
+        let steps: Vec<u64> = rows.iter().map(|r| r.0).collect();
+        assert!(steps.windows(2).all(|w| w[0] <= w[1]), "{rows:?}");
+        assert_eq!(rows.iter().map(|r| r.1).collect::<Vec<_>>(), [0.0, 1.0, 2.0], "{rows:?}");
+    }
+
+    #[test]
+    fn cancel_ends_the_job_as_cancelled() {
+        let (host, link) = (std::sync::Arc::new(TestHost::new()), std::sync::Arc::new(link()));
+        let (tx, learner) = run_on_thread(&host, &link);
+        tx.send(batch(150, 0)).unwrap();
+        tx.send(LearnerMsg::Cancel).unwrap();
+        let ended = learner.join().unwrap();
+        assert!(matches!(ended, Ok(Outcome::Cancelled)), "{ended:?}");
+    }
+
+    /// Shutdown checkpoints the job where it is, so the next server start resumes it.
+    #[test]
+    fn shutdown_checkpoints_and_reports_the_step() {
+        let (host, link) = (std::sync::Arc::new(TestHost::new()), std::sync::Arc::new(link()));
+        let (tx, learner) = run_on_thread(&host, &link);
+        tx.send(batch(150, 0)).unwrap();
+        tx.send(LearnerMsg::Shutdown).unwrap();
+        let ended = learner.join().unwrap();
+        assert!(matches!(ended, Ok(Outcome::Interrupted(150))), "{ended:?}");
+        assert!(host.artifacts.lock().unwrap().iter().any(|a| a.ends_with(resume::STATE_FILE)));
+    }
+
+    #[test]
+    fn a_missing_reward_checkpoint_fails_the_job_naming_the_field() {
+        let text = "kind = \"rl\"\nenv = \"stirl/PointMazeI-v0\"\n[reward]\ncheckpoint = \"j-gone\"\n";
+        let link = JobLink::new("j-test".into(), resolve(&parse_toml(text).unwrap(), None).unwrap(), None);
+        let (_tx, rx) = channel();
+        let err = run(&TestHost::new(), &link, &EnvInfo { obs_dim: 4, act_dim: 2, max_episode_steps: 100 }, &rx).err().unwrap();
+        assert_eq!(err, "reward.checkpoint: no job `j-gone`");
+    }
 }

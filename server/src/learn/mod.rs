@@ -5,12 +5,12 @@
 
 pub mod actor;
 pub mod collect;
-pub mod init;
+pub mod host;
 pub mod learner;
-pub mod optim;
+pub mod link;
 pub mod polyak;
+pub mod rate_limiter;
 pub mod replay;
 pub mod resume;
 pub mod sac;
 pub mod twin_q;
-pub mod weights;

@@ -5,7 +5,7 @@
 //! renamed into place whole, so a folder with `resume.json` is always complete.
 
 use crate::learn::replay::{ReplayRing, Rows};
-use crate::learn::weights::{from_safetensors, to_safetensors};
+use crate::nn::weights::{from_safetensors, to_safetensors};
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 use tch::Tensor;

@@ -8,14 +8,14 @@
 //! 4. targets: `Q' ← (1-τ) Q' + τ Q`, matched by variable name.
 
 use super::actor::Actor;
-use super::optim::{copy_named, OptimConfig, Optimizer};
 use super::polyak::polyak_update;
 use super::replay::Sample;
 use super::twin_q::TwinQ;
+use crate::nn::optim::{copy_named, OptimConfig, Optimizer};
 use std::collections::HashMap;
 use tch::{nn, Device, Kind, Tensor};
 
-/// SAC hyperparameters. Defaults are in `jobs::spec`; this struct is the resolved set.
+/// SAC hyperparameters. Defaults are in `crate::spec`; this struct is the resolved set.
 #[derive(Debug, Clone)]
 pub struct SacConfig {
     /// Hidden widths of the actor and of each critic.

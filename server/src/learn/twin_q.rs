@@ -21,7 +21,7 @@ impl TwinQ {
             .windows(2)
             .enumerate()
             .map(|(k, w)| {
-                let init = super::init::torch_uniform(w[0]);
+                let init = crate::nn::init::torch_uniform(w[0]);
                 let p = root / format!("fc{}", k + 1);
                 (p.var("weight", &[MEMBERS, w[0], w[1]], init), p.var("bias", &[MEMBERS, 1, w[1]], init))
             })

@@ -53,7 +53,7 @@ pub struct RewardManifest {
     pub iteration: u32,
     /// How `r_θ`'s output is bounded; checkpoints written before the field were clamped.
     #[serde(default)]
-    pub bound: crate::irl::nets::RewardBound,
+    pub bound: RewardBound,
     /// The observation coordinates `r_θ` reads (`reward.inputs`); absent: all of them.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub inputs: Option<Vec<u32>>,
@@ -63,10 +63,32 @@ pub struct RewardManifest {
     pub obs_norm: Option<ObsNormStats>,
 }
 
-impl RewardManifest {
-    /// What rebuilding `r_θ` needs besides the observation width.
-    pub fn shape(&self) -> crate::irl::nets::RewardShape {
-        crate::irl::nets::RewardShape { hidden: self.hidden as i64, bound: self.bound, inputs: self.inputs.clone() }
+/// How `r_θ`'s output is kept within ±10 (docs/algorithms.md, "The reward
+/// bound"). `Clamp` is f-IRL's hard clamp, whose gradient is zero outside the
+/// range; `Tanh` is `10 · tanh(x / 10)`, the same range with a gradient
+/// everywhere. Checkpoints written before the choice existed were clamped.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum RewardBound {
+    #[default]
+    Clamp,
+    Tanh,
+}
+
+impl RewardBound {
+    pub fn parse(name: &str) -> Option<Self> {
+        match name {
+            "clamp" => Some(Self::Clamp),
+            "tanh" => Some(Self::Tanh),
+            _ => None,
+        }
+    }
+
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Clamp => "clamp",
+            Self::Tanh => "tanh",
+        }
     }
 }
 

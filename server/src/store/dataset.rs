@@ -209,7 +209,10 @@ pub fn align_with_actions(path: &Path, states: Array3<f32>) -> Result<(Array3<f3
     match t.checked_sub(acts.1) {
         Some(0) => Ok((states, false)),
         Some(1) => Ok((states.slice_axis(Axis(1), ndarray::Slice::from(1..)).to_owned(), true)),
-        _ => Err(DatasetError::Shape("acts".into(), format!("{} steps beside {t} states per episode of `obs`; expected T steps beside T or T + 1 states", acts.1))),
+        _ => Err(DatasetError::Shape(
+            "acts".into(),
+            format!("{} steps beside {t} states per episode of `obs`; expected T steps beside T or T + 1 states", acts.1),
+        )),
     }
 }
 

@@ -3,4 +3,5 @@
 pub mod atomic;
 pub mod checkpoint;
 pub mod dataset;
+pub mod job_state;
 pub mod registry;

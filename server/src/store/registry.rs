@@ -9,8 +9,8 @@ use std::path::Path;
 use std::sync::Mutex;
 use stirl_proto::v1::Progress;
 
-use crate::jobs::state::JobState;
 use crate::store::dataset::DatasetMeta;
+use crate::store::job_state::JobState;
 
 #[derive(Debug, thiserror::Error)]
 pub enum RegistryError {

@@ -8,6 +8,15 @@ use crate::store::dataset::DatasetMeta;
 use serde::Serialize;
 use stirl_proto::v1::{CollectSpec, CriticSpec, EvalSpec, IrlSpec, JobSpec, LearnerSpec, RewardSpec, RolloutSpec, SacSpec};
 
+/// The f-divergence f-IRL minimises (`irl.divergence`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Divergence {
+    Fkl,
+    Rkl,
+    Js,
+}
+
 /// A fully resolved job. `rl` jobs use the SAC part; `irl` jobs add the IRL
 /// loop on top of SAC; `collect` jobs roll out a checkpoint.
 #[derive(Debug, Clone, PartialEq, Serialize)]
@@ -70,7 +79,7 @@ pub enum RewardSource {
 
 /// Background states for the reward loss (docs/algorithms.md, "Background
 /// states"): `states` draws per reward step, uniform in `[low, high]`, with the
-/// penalty `weight · mean r_θ(u)²`.
+/// penalty `weight · mean max(0, r_θ(u) - c)²`, `c` the expert states' mean reward.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct Background {
     pub low: Vec<f32>,
@@ -99,12 +108,12 @@ pub struct IrlSettings {
     pub resample_episodes: u32,
     pub eval_every: u32,
     pub constraint: Constraint,
-    pub divergence: Option<crate::irl::discriminator::Divergence>,
+    pub divergence: Option<Divergence>,
     pub reward_source: RewardSource,
     pub critic: CriticSettings,
     pub reward_hidden: u32,
     /// How `r_θ` is kept within ±10 (docs/algorithms.md, "The reward bound").
-    pub reward_bound: crate::irl::nets::RewardBound,
+    pub reward_bound: crate::store::checkpoint::RewardBound,
     /// The observation coordinates `r_θ` reads (`reward.inputs`); `None`: all.
     pub reward_inputs: Option<Vec<u32>>,
     /// Uniform background states that hold `r_θ` near 0 off the data
@@ -115,13 +124,6 @@ pub struct IrlSettings {
     /// Feed the reward and the critic or discriminator `(s - mean) / std` with the
     /// expert's statistics.
     pub normalize_obs: bool,
-}
-
-impl IrlSettings {
-    /// The learned reward's shape, as its checkpoints record it.
-    pub fn reward_shape(&self) -> crate::irl::nets::RewardShape {
-        crate::irl::nets::RewardShape { hidden: self.reward_hidden as i64, bound: self.reward_bound, inputs: self.reward_inputs.clone() }
-    }
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize)]
@@ -384,9 +386,9 @@ fn resolve_irl(spec: &JobSpec, datasets: Option<DatasetLookup>) -> Result<IrlDra
         Some(other) => return Err(bad("irl.constraint", format!("unknown constraint `{other}`; expected weight-clip or gradient-penalty"))),
     };
     let divergence = match (algorithm, i.divergence.as_deref()) {
-        (Algorithm::FIrl, Some("fkl") | None) => Some(crate::irl::discriminator::Divergence::Fkl),
-        (Algorithm::FIrl, Some("rkl")) => Some(crate::irl::discriminator::Divergence::Rkl),
-        (Algorithm::FIrl, Some("js")) => Some(crate::irl::discriminator::Divergence::Js),
+        (Algorithm::FIrl, Some("fkl") | None) => Some(Divergence::Fkl),
+        (Algorithm::FIrl, Some("rkl")) => Some(Divergence::Rkl),
+        (Algorithm::FIrl, Some("js")) => Some(Divergence::Js),
         (Algorithm::FIrl, Some(other)) => return Err(bad("irl.divergence", format!("unknown divergence `{other}`; expected fkl, rkl or js"))),
         (_, Some(_)) => return Err(bad("irl.divergence", "only applies to algorithm = \"f-irl\"")),
         (_, None) => None,
@@ -535,8 +537,8 @@ const MAX_BACKGROUND_STATES: u64 = 100_000;
 /// `reward.bound`, or the algorithm's default: tanh for ST-IRL, whose reward
 /// otherwise sat at the clamp with no gradient on PointMaze, and f-IRL's clamp
 /// for the baselines (docs/algorithms.md, "The reward bound").
-fn resolve_bound(algorithm: Algorithm, name: Option<&str>) -> Result<crate::irl::nets::RewardBound, SpecError> {
-    use crate::irl::nets::RewardBound;
+fn resolve_bound(algorithm: Algorithm, name: Option<&str>) -> Result<crate::store::checkpoint::RewardBound, SpecError> {
+    use crate::store::checkpoint::RewardBound;
     match name {
         None if algorithm == Algorithm::StIrl => Ok(RewardBound::Tanh),
         None => Ok(RewardBound::Clamp),
@@ -832,7 +834,7 @@ mod tests {
 
     #[test]
     fn reward_bound_defaults_to_tanh_for_st_irl_and_clamp_otherwise() {
-        use crate::irl::nets::RewardBound;
+        use crate::store::checkpoint::RewardBound;
         let irl = |algo: &str, extra: &str| format!("kind = \"irl\"\nenv = \"Hopper-v5\"\ndataset = \"d\"\nhorizon = 1000\nalgorithm = \"{algo}\"\n{extra}");
         let bound = |text: &str| resolve_offline(&spec(text)).map(|s| s.irl.unwrap().reward_bound);
         assert_eq!(bound(&irl("st-irl", "")).unwrap(), RewardBound::Tanh);
@@ -845,10 +847,9 @@ mod tests {
         assert!(transfer.unwrap_err().to_string().starts_with("reward.bound: only applies to irl jobs"));
     }
 
-    #[test]
-    fn reward_inputs_are_distinct_coordinates_within_the_datasets_width() {
-        let irl = |extra: &str| spec(&format!("kind = \"irl\"\nenv = \"stirl/PointMaze-v0\"\ndataset = \"d-1\"\n[reward]\n{extra}"));
-        let meta = DatasetMeta {
+    /// A one-trajectory PointMaze dataset `d-1` (4-wide observations), for lookups.
+    fn point_maze_dataset() -> DatasetMeta {
+        DatasetMeta {
             id: "d-1".into(),
             env: "stirl/PointMaze-v0".into(),
             horizon: 100,
@@ -861,8 +862,13 @@ mod tests {
             seed: None,
             state_only: true,
             success_rate: None,
-        };
-        let lookup = |_: &str| Some(meta.clone());
+        }
+    }
+
+    #[test]
+    fn reward_inputs_are_distinct_coordinates_within_the_datasets_width() {
+        let irl = |extra: &str| spec(&format!("kind = \"irl\"\nenv = \"stirl/PointMaze-v0\"\ndataset = \"d-1\"\n[reward]\n{extra}"));
+        let lookup = |_: &str| Some(point_maze_dataset());
         let inputs = |text: &str| resolve(&irl(text), Some(&lookup)).map(|s| s.irl.unwrap().reward_inputs);
         assert_eq!(inputs("").unwrap(), None);
         assert_eq!(inputs("inputs = [0, 1]").unwrap(), Some(vec![0, 1]));
@@ -877,21 +883,7 @@ mod tests {
         let irl = |algorithm: &str, extra: &str| {
             spec(&format!("kind = \"irl\"\nenv = \"stirl/PointMaze-v0\"\ndataset = \"d-1\"\nalgorithm = \"{algorithm}\"\n[reward]\n{extra}"))
         };
-        let meta = DatasetMeta {
-            id: "d-1".into(),
-            env: "stirl/PointMaze-v0".into(),
-            horizon: 100,
-            episodes: 1,
-            obs_dim: 4,
-            act_dim: 0,
-            returns: vec![],
-            mean_return: None,
-            source: String::new(),
-            seed: None,
-            state_only: true,
-            success_rate: None,
-        };
-        let lookup = |_: &str| Some(meta.clone());
+        let lookup = |_: &str| Some(point_maze_dataset());
         let background = |algorithm: &str, text: &str| resolve(&irl(algorithm, text), Some(&lookup)).map(|s| s.irl.unwrap().reward_background);
         let err = |algorithm: &str, text: &str| background(algorithm, text).unwrap_err().to_string();
         assert_eq!(background("st-irl", "").unwrap(), None);
