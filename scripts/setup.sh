@@ -26,6 +26,8 @@ if ! "$VENV/bin/python" -c "import importlib.metadata as m; assert m.version('to
   else
     # libtorch_cpu needs only these two CUDA libraries to load (DESIGN.md).
     echo "setup: installing lean CPU libtorch (torch==$TORCH_VERSION, --no-deps)"
+    echo "setup: pip may then warn that torch requires packages it lacks (setuptools, sympy, ...):"
+    echo "       harmless, since only the libtorch libraries are used, never Python torch"
     pip install --no-deps "torch==$TORCH_VERSION" nvidia-cuda-cupti==13.0.85 nvidia-cuda-runtime==13.0.96
   fi
 fi
@@ -43,6 +45,10 @@ if ! "$VENV/bin/python" -c "import stirl, stirl.wrappers, tqdm, pandas" 2>/dev/n
   pip install -e "./client-py[dev]"
 fi
 
-echo "setup: building the Rust workspace"
+if [ -x target/debug/stirl ]; then
+  echo "setup: building the Rust workspace (incremental)"
+else
+  echo "setup: building the Rust workspace: about 15 minutes on 2 cores the first time, silent until done"
+fi
 cargo build --workspace --bins --quiet
 echo "setup: done"
