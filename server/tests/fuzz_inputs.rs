@@ -1347,13 +1347,16 @@ mod dataset_fuzz {
     /// else the only one.
     pub fn npz_file(obs_dim: usize) -> impl Strategy<Value = Npy> {
         let name = prop_oneof![
-            4 => select(&["obs.npy", "obs", "states.npy", "acts.npy", "x", "obs.npy.npy", "x.npy.npy", "OBS.npy", "obs.npz", "dir/obs.npy"][..]).prop_map(String::from),
+            4 => select(&["obs.npy", "obs", "states.npy", "actions.npy", "x", "obs.npy.npy", "x.npy.npy", "OBS.npy", "obs.npz", "dir/obs.npy"][..]).prop_map(String::from),
             1 => "\\PC{0,12}",
         ];
         proptest::collection::vec((name, npy_file(obs_dim)), 0..4).prop_map(|entries| {
             // Zip names must differ, and so must numpy's names (as in np.savez).
             let mut seen = BTreeSet::new();
-            let entries: Vec<(String, Npy)> = entries.into_iter().filter(|(n, _)| seen.insert(numpy_name(n).to_string())).collect();
+            // No `acts`: beside `obs` it decides the horizon (T or T + 1 states per
+            // T actions), which these expectations do not model; tests/test_datasets.py
+            // and the unit tests of `store::dataset` cover that pairing.
+            let entries: Vec<(String, Npy)> = entries.into_iter().filter(|(n, _)| numpy_name(n) != "acts" && seen.insert(numpy_name(n).to_string())).collect();
             let chosen = entries.iter().find(|(n, _)| numpy_name(n) == "obs").or(if entries.len() == 1 { entries.first() } else { None });
             let expect = chosen.and_then(|(_, f)| f.expect.clone());
             let raw: Vec<(String, Vec<u8>)> = entries.into_iter().map(|(n, f)| (n, f.bytes)).collect();

@@ -275,6 +275,37 @@ pub fn write_states(dir: &Path, meta: &DatasetMeta, states: &Array3<f32>) -> Res
 mod tests {
     use super::*;
 
+    /// An `.npz` of `obs` (1, 3, 2) = 0..6 beside `acts` of `steps` actions per episode.
+    fn obs_beside_acts(dir: &Path, episodes: usize, steps: usize) -> (std::path::PathBuf, Array3<f32>) {
+        let obs = Array3::from_shape_vec((1, 3, 2), (0..6).map(|v| v as f32).collect()).unwrap();
+        let path = dir.join(format!("pair-{episodes}-{steps}.npz"));
+        let mut w = NpzWriter::new(std::fs::File::create(&path).unwrap());
+        w.add_array("obs", &obs).unwrap();
+        w.add_array("acts", &Array3::<f32>::zeros((episodes, steps, 1))).unwrap();
+        w.finish().unwrap();
+        (path, obs)
+    }
+
+    #[test]
+    fn states_beside_actions_keep_s1_to_st() {
+        let dir = tempfile::tempdir().unwrap();
+        // T + 1 = 3 states beside T = 2 actions: the initial state goes.
+        let (path, obs) = obs_beside_acts(dir.path(), 1, 2);
+        let (kept, dropped) = align_with_actions(&path, obs.clone()).unwrap();
+        assert!(dropped);
+        assert_eq!(kept.iter().copied().collect::<Vec<_>>(), [2.0, 3.0, 4.0, 5.0]);
+        // T states beside T actions stay as they are.
+        let (path, obs) = obs_beside_acts(dir.path(), 1, 3);
+        assert_eq!(align_with_actions(&path, obs.clone()).unwrap(), (obs, false));
+        // Anything else is refused, naming both lengths or both episode counts.
+        let (path, obs) = obs_beside_acts(dir.path(), 1, 1);
+        let err = align_with_actions(&path, obs).unwrap_err().to_string();
+        assert!(err.contains("1 steps beside 3 states per episode"), "{err}");
+        let (path, obs) = obs_beside_acts(dir.path(), 2, 2);
+        let err = align_with_actions(&path, obs).unwrap_err().to_string();
+        assert!(err.contains("2 episodes beside 1"), "{err}");
+    }
+
     fn meta(id: &str, state_only: bool) -> DatasetMeta {
         DatasetMeta {
             id: id.into(),
