@@ -257,10 +257,10 @@ impl Service {
         if row.state.is_final() {
             return Err(ServiceError::AlreadyFinal { id: id.to_string(), state: row.state.as_str() });
         }
-        match self.active_job(id) {
-            Some(rt) if rt.to_learner(LearnerMsg::Cancel) => {}
-            _ => self.finish(id, JobState::Cancelled, "cancelled before it started"),
-        }
+        // Recorded here, so the reply already says `cancelled`; `finish` tells a
+        // running learner to stop, and its own `finish` afterwards is a no-op.
+        let started = self.active_job(id).is_some_and(|rt| rt.is_learning());
+        self.finish(id, JobState::Cancelled, if started { "cancelled by request" } else { "cancelled before it started" });
         self.job(id)
     }
 
