@@ -315,7 +315,7 @@ impl Service {
                     Ok(Ok(Ended::Succeeded(reason))) => (JobState::Succeeded, reason),
                     Ok(Ok(Ended::Cancelled)) => (JobState::Cancelled, "cancelled by request".to_string()),
                     Ok(Ok(Ended::Interrupted)) => return,
-                    Ok(Err(e)) => (JobState::Failed, e),
+                    Ok(Err(e)) => (JobState::Failed, e.to_string()),
                     Err(panic) => (JobState::Failed, format!("learner crashed: {}", panic_message(&panic))),
                 };
                 self.metrics.updates_per_s.with_label_values(&[&job.id]).set(0.0);

@@ -1,6 +1,7 @@
 //! The `collect` job: roll a policy checkpoint out on workers for N fixed-horizon
 //! episodes and write the demonstrations as a dataset (docs/algorithms.md §10).
 
+use super::error::{spec_error, LearnError};
 use super::host::LearnerHost;
 use super::link::{EnvInfo, EpisodeData, JobLink, LearnerMsg, Policy, RolloutKind, RolloutRequest};
 use crate::spec::{CollectSettings, SpecError};
@@ -27,16 +28,22 @@ pub fn checkpoint_dir(host: &dyn LearnerHost, job: &str, checkpoint: Option<&str
 }
 
 /// Pushes the source checkpoint's policy as version 1; returns the dataset's source line.
-fn push_checkpoint(host: &dyn LearnerHost, job: &JobLink, c: &CollectSettings, source: &str, env: &EnvInfo) -> Result<String, String> {
-    let dir = checkpoint_dir(host, source, c.checkpoint.as_deref()).map_err(|e| e.to_string())?;
-    let manifest: Manifest = serde_json::from_slice(&std::fs::read(dir.join("manifest.json")).map_err(|e| e.to_string())?).map_err(|e| e.to_string())?;
+fn push_checkpoint(host: &dyn LearnerHost, job: &JobLink, c: &CollectSettings, source: &str, env: &EnvInfo) -> Result<String, LearnError> {
+    let dir = checkpoint_dir(host, source, c.checkpoint.as_deref())?;
+    let unreadable = |e: String| LearnError::Checkpoint(format!("{}: {e}", dir.join("manifest.json").display()));
+    let bytes = std::fs::read(dir.join("manifest.json")).map_err(|e| unreadable(e.to_string()))?;
+    let manifest: Manifest = serde_json::from_slice(&bytes).map_err(|e| unreadable(e.to_string()))?;
     if (manifest.obs_dim, manifest.act_dim) != (env.obs_dim, env.act_dim) {
-        return Err(format!(
-            "collect.job: the checkpoint's policy has obs/act dims {}/{} but `{}` has {}/{}",
-            manifest.obs_dim, manifest.act_dim, job.spec.env, env.obs_dim, env.act_dim
+        return Err(spec_error(
+            "collect.job",
+            format!(
+                "the checkpoint's policy has obs/act dims {}/{} but `{}` has {}/{}",
+                manifest.obs_dim, manifest.act_dim, job.spec.env, env.obs_dim, env.act_dim
+            ),
         ));
     }
-    let weights = std::fs::read(dir.join("policy.safetensors")).map_err(|e| e.to_string())?;
+    let weights =
+        std::fs::read(dir.join("policy.safetensors")).map_err(|e| LearnError::Checkpoint(format!("{}: {e}", dir.join("policy.safetensors").display())))?;
     job.publish_policy(Policy { version: 1, weights: Arc::new(weights) });
     let folder = dir.file_name().and_then(|f| f.to_str()).unwrap_or_default();
     Ok(format!("job {source} checkpoint {folder} ({})", if c.deterministic { "deterministic" } else { "stochastic" }))
@@ -58,10 +65,10 @@ fn publish_progress(host: &dyn LearnerHost, job: &JobLink, done: &[EpisodeData],
 }
 
 /// Runs a collect job to its end on the learner thread.
-pub fn run(host: &dyn LearnerHost, job: &JobLink, env: &EnvInfo, rx: &Receiver<LearnerMsg>) -> Result<CollectEnd, String> {
-    let c = job.spec.collect.clone().ok_or("collect settings missing")?;
+pub fn run(host: &dyn LearnerHost, job: &JobLink, env: &EnvInfo, rx: &Receiver<LearnerMsg>) -> Result<CollectEnd, LearnError> {
+    let c = job.spec.collect.clone().ok_or_else(|| spec_error("collect", "a collect job needs its collect settings"))?;
     let horizon = match (job.spec.horizon, env.max_episode_steps) {
-        (0, 0) => return Err(format!("horizon: `{}` has no time limit; set horizon in the spec", job.spec.env)),
+        (0, 0) => return Err(spec_error("horizon", format!("`{}` has no time limit; set horizon in the spec", job.spec.env))),
         (0, h) | (h, _) => h,
     };
     // Workers act uniformly at random under policy version 0.
@@ -77,7 +84,7 @@ pub fn run(host: &dyn LearnerHost, job: &JobLink, env: &EnvInfo, rx: &Receiver<L
     let mut episodes: Vec<EpisodeData> = Vec::new();
     publish_progress(host, job, &episodes, c.episodes, horizon);
     while episodes.len() < c.episodes as usize {
-        match rx.recv().map_err(|_| "the server dropped the job".to_string())? {
+        match rx.recv().map_err(|_| LearnError::Dropped)? {
             LearnerMsg::Episode(e) => {
                 episodes.push(e);
                 publish_progress(host, job, &episodes, c.episodes, horizon);
@@ -91,7 +98,7 @@ pub fn run(host: &dyn LearnerHost, job: &JobLink, env: &EnvInfo, rx: &Receiver<L
     let id = format!("d-{}", &uuid::Uuid::new_v4().simple().to_string()[..10]);
     let (n, t, d, k) = (episodes.len(), horizon as usize, env.obs_dim as usize, env.act_dim as usize);
     let cat = |f: &dyn Fn(&EpisodeData) -> &[f32]| episodes.iter().flat_map(|e| f(e).iter().copied()).collect::<Vec<f32>>();
-    let shape_err = |e: ndarray::ShapeError| e.to_string();
+    let shape_err = |e: ndarray::ShapeError| LearnError::Checkpoint(format!("the episodes do not form a dataset: {e}"));
     let data = Rollouts {
         obs: Array3::from_shape_vec((n, t + 1, d), cat(&|e| &e.obs)).map_err(shape_err)?,
         acts: Array3::from_shape_vec((n, t, k), cat(&|e| &e.actions)).map_err(shape_err)?,
@@ -115,7 +122,7 @@ pub fn run(host: &dyn LearnerHost, job: &JobLink, env: &EnvInfo, rx: &Receiver<L
         state_only: false,
         success_rate: successes.map(|s| s.iter().filter(|&&x| x).count() as f64 / n as f64),
     };
-    dataset::write(&host.datasets_dir(), &meta, &data).map_err(|e| e.to_string())?;
-    host.register_dataset(&meta)?;
+    dataset::write(&host.datasets_dir(), &meta, &data).map_err(|e| LearnError::Dataset { id: id.clone(), problem: e.to_string() })?;
+    host.register_dataset(&meta).map_err(LearnError::Host)?;
     Ok(CollectEnd::Dataset(id))
 }

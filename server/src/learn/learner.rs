@@ -1,14 +1,19 @@
-//! The learner thread of one job. It owns every tensor: the SAC networks, their
-//! optimisers and the replay ring. It talks to the rest of the server through
-//! its message channel and the job's shared runtime only.
+//! The learner of one rl or irl job: the SAC loop on its own thread. It owns
+//! every tensor (the SAC networks, their optimisers, the replay ring) and talks
+//! to the rest of the server only through its [`JobLink`], its message channel
+//! and the [`LearnerHost`]. The IRL outer loop is [`super::irl_loop`], evaluation
+//! bookkeeping [`super::evals`].
 
+use super::error::{spec_error, LearnError};
+use super::evals::{EvalOut, EvalSummary, Evaluations};
 use super::host::LearnerHost;
+use super::irl_loop::{IrlLoop, Phase};
 use super::link::{DecodedBatch, EnvInfo, EpisodeData, EvalOutcome, JobLink, LearnerMsg, Policy, RolloutKind, RolloutRequest};
 use super::replay::{ReplayRing, Rows};
 use super::sac::{Losses, Sac, SacConfig};
 use crate::irl::adversarial::AdversarialTrainer;
 use crate::irl::frozen::{self, FrozenReward};
-use crate::irl::trainer::{IrlLosses, IrlTrainer};
+use crate::irl::trainer::IrlTrainer;
 use crate::learn::resume::{self, ResumeState};
 use crate::metrics::rate::RateMeter;
 use crate::metrics::run_log::RunLog;
@@ -17,7 +22,7 @@ use crate::nn::weights::{from_safetensors, to_safetensors};
 use crate::spec::parse_device;
 use crate::store::checkpoint::{self, Manifest, RewardManifest};
 use rand::SeedableRng;
-use std::collections::{BTreeMap, VecDeque};
+use std::collections::VecDeque;
 use std::sync::atomic::Ordering;
 use std::sync::mpsc::{Receiver, RecvTimeoutError, TryRecvError};
 use std::sync::Arc;
@@ -59,18 +64,7 @@ struct Learner<'a> {
     version: u64,
     next_eval_at: u64,
     rollouts_requested: u64,
-    final_version: Option<u64>,
-    /// The best evaluated checkpoint: ((success rate, return), folder), ranked by
-    /// `checkpoint::outranks`: on goal-reaching envs by success rate where it is a
-    /// majority, otherwise (and on other envs) by return.
-    best_eval: Option<((f64, f64), String)>,
-    last_eval: Option<f64>,
-    last_success_rate: Option<f64>,
-    /// Evaluations out on workers, by policy version.
-    evals_out: BTreeMap<u64, EvalOut>,
-    /// Results that came back before an evaluation asked for earlier: they wait,
-    /// so that evaluation rows are logged in step order.
-    evals_back: BTreeMap<u64, EvalOutcome>,
+    evals: Evaluations,
     recent_returns: VecDeque<f64>,
     lags: Vec<u64>,
     last_losses: Losses,
@@ -78,7 +72,8 @@ struct Learner<'a> {
     /// Env steps and updates already added to the Prometheus counters.
     published: (u64, u64),
     last_publish: Instant,
-    irl: Option<IrlRun>,
+    /// IRL jobs with the outer loop (st-irl, maxent-irl, f-irl).
+    irl: Option<IrlLoop>,
     /// f-MAX-RKL and GAIL: the discriminator trained beside SAC, and its last loss.
     adversarial: Option<AdversarialTrainer>,
     last_disc_loss: f64,
@@ -88,52 +83,15 @@ struct Learner<'a> {
     frozen_reward: Option<FrozenReward>,
 }
 
-/// An evaluation out on the workers.
-struct EvalOut {
-    /// The env step its policy was taken at.
-    step: u64,
-    /// Its actor weights: the workers evaluate exactly these, and the checkpoint keeps them.
-    weights: Arc<Vec<u8>>,
-    requested: Instant,
-}
-
-/// The IRL outer loop's state (docs/algorithms.md §4).
-struct IrlRun {
-    trainer: IrlTrainer,
-    iteration: u32,
-    /// Policy version of the agent trajectories requested and not yet all here.
-    awaiting: Option<u64>,
-    episodes: Vec<EpisodeData>,
-    last: IrlLosses,
-    clock: IterationClock,
-}
-
-/// Wall-clock time of the current IRL iteration's phases, logged as `time/*` when it
-/// ends. Not saved in checkpoints: after a resume the first iteration counts from the restart.
-struct IterationClock {
-    /// When the iteration began: the previous one's end, or the learner's start.
-    started: Instant,
-    /// Seconds spent inside SAC updates in this iteration.
-    sac_updates_s: f64,
-    /// When the agent trajectories were requested (the end of the SAC phase).
-    rollouts_from: Option<Instant>,
-}
-
-impl IterationClock {
-    fn start() -> Self {
-        Self { started: Instant::now(), sac_updates_s: 0.0, rollouts_from: None }
-    }
-}
-
 /// Runs an rl or irl job's learner to its end on the calling thread.
-pub fn run(host: &dyn LearnerHost, job: &JobLink, env: &EnvInfo, rx: &Receiver<LearnerMsg>) -> Result<Outcome, String> {
+pub fn run(host: &dyn LearnerHost, job: &JobLink, env: &EnvInfo, rx: &Receiver<LearnerMsg>) -> Result<Outcome, LearnError> {
     Learner::new(host, job, env)?.run(rx)
 }
 
 impl<'a> Learner<'a> {
-    fn new(host: &'a dyn LearnerHost, job: &'a JobLink, env: &EnvInfo) -> Result<Self, String> {
+    fn new(host: &'a dyn LearnerHost, job: &'a JobLink, env: &EnvInfo) -> Result<Self, LearnError> {
         let spec = &job.spec;
-        let device = parse_device(&spec.learner.device).map_err(|e| format!("learner.device: {e}"))?;
+        let device = parse_device(&spec.learner.device).map_err(|e| spec_error("learner.device", e))?;
         if spec.learner.threads > 0 {
             tch::set_num_threads(spec.learner.threads as i32);
         }
@@ -149,32 +107,25 @@ impl<'a> Learner<'a> {
         };
         let capacity = spec.sac.buffer_size.min(spec.total_env_steps + spec.rollout.batch_steps as u64) as usize;
         let resume = match &job.resume_from {
-            Some(folder) => Some((folder.clone(), resume::read_state(folder)?)),
+            Some(folder) => Some((folder.clone(), resume::read_state(folder).map_err(LearnError::Checkpoint)?)),
             None => None,
         };
         let keep_rows = resume.as_ref().map(|(_, s)| s.metrics_rows);
-        let log = RunLog::open(&host.run_dir(&job.id), keep_rows).map_err(|e| format!("cannot open the metric files: {e}"))?;
+        let log = RunLog::open(&host.run_dir(&job.id), keep_rows).map_err(LearnError::MetricFiles)?;
         let expert = spec.irl.as_ref().map(|s| expert_states(&host.datasets_dir(), s, env)).transpose()?;
         let (irl, adversarial) = match (&spec.irl, expert) {
             (Some(settings), Some(expert)) if settings.algorithm.is_adversarial() => (None, Some(AdversarialTrainer::new(settings, &expert, device))),
             (Some(settings), Some(expert)) => {
-                let run = IrlRun {
-                    trainer: IrlTrainer::new(settings.clone(), expert, device),
-                    iteration: 0,
-                    awaiting: None,
-                    episodes: Vec::new(),
-                    last: IrlLosses::default(),
-                    clock: IterationClock::start(),
-                };
-                (Some(run), None)
+                let trainer = IrlTrainer::new(settings.clone(), expert, device);
+                (Some(IrlLoop::new(trainer, settings.agent_trajs_per_iter, spec.horizon, env.obs_dim)), None)
             }
             _ => (None, None),
         };
         let frozen_reward = match &spec.reward_checkpoint {
             Some(reference) => {
-                let ckpt = host.reward_checkpoint(reference).map_err(|e| format!("reward.checkpoint: {e}"))?;
-                frozen::check_fits(&ckpt, reference, &spec.env, env.obs_dim).map_err(|e| format!("reward.checkpoint: {e}"))?;
-                Some(FrozenReward::load(&ckpt, device)?)
+                let ckpt = host.reward_checkpoint(reference).map_err(|e| spec_error("reward.checkpoint", e))?;
+                frozen::check_fits(&ckpt, reference, &spec.env, env.obs_dim).map_err(|e| spec_error("reward.checkpoint", e))?;
+                Some(FrozenReward::load(&ckpt, device).map_err(LearnError::Checkpoint)?)
             }
             None => None,
         };
@@ -192,12 +143,7 @@ impl<'a> Learner<'a> {
             version: 0,
             next_eval_at: spec.eval.every_steps,
             rollouts_requested: 0,
-            final_version: None,
-            best_eval: None,
-            last_eval: None,
-            last_success_rate: None,
-            evals_out: BTreeMap::new(),
-            evals_back: BTreeMap::new(),
+            evals: Evaluations::default(),
             recent_returns: VecDeque::new(),
             lags: Vec::new(),
             last_losses: Losses::default(),
@@ -217,36 +163,36 @@ impl<'a> Learner<'a> {
     }
 
     /// Picks the job up where `folder` left it (see `resume`).
-    fn restore(&mut self, folder: &std::path::Path, state: ResumeState) -> Result<(), String> {
-        let read = |file: &str| -> Result<std::collections::HashMap<String, Tensor>, String> {
-            let bytes = std::fs::read(folder.join(file)).map_err(|e| format!("{}: {e}", folder.join(file).display()))?;
-            from_safetensors(&bytes).map_err(|e| format!("{}: {e}", folder.join(file).display()))
+    fn restore(&mut self, folder: &std::path::Path, state: ResumeState) -> Result<(), LearnError> {
+        let read = |file: &str| -> Result<std::collections::HashMap<String, Tensor>, LearnError> {
+            let bytes = std::fs::read(folder.join(file)).map_err(|e| LearnError::Checkpoint(format!("{}: {e}", folder.join(file).display())))?;
+            from_safetensors(&bytes).map_err(|e| LearnError::Checkpoint(format!("{}: {e}", folder.join(file).display())))
         };
-        self.sac.restore(&read("sac.safetensors")?)?;
+        self.sac.restore(&read("sac.safetensors")?).map_err(LearnError::Checkpoint)?;
         if let Some(irl) = self.irl.as_mut() {
-            irl.trainer.restore(&read("irl.safetensors")?)?;
+            irl.trainer.restore(&read("irl.safetensors")?).map_err(LearnError::Checkpoint)?;
             irl.iteration = state.irl_iteration;
         }
         if let Some(adversarial) = self.adversarial.as_mut() {
-            adversarial.restore(&read("disc.safetensors")?)?;
+            adversarial.restore(&read("disc.safetensors")?).map_err(LearnError::Checkpoint)?;
         }
         self.random_returns = state.random_returns.clone();
-        let rows = resume::restore_replay(folder, &mut self.ring)?;
+        let rows = resume::restore_replay(folder, &mut self.ring).map_err(LearnError::Checkpoint)?;
         self.steps = state.steps;
         self.updates = state.updates;
         self.version = state.policy_version;
         self.next_eval_at = state.next_eval_at;
         self.rollouts_requested = state.rollouts_requested;
-        self.best_eval = state.best_eval;
-        self.last_eval = state.last_eval;
-        self.last_success_rate = state.last_success_rate;
+        self.evals.best = state.best_eval;
+        self.evals.last_return = state.last_eval;
+        self.evals.last_success_rate = state.last_success_rate;
         self.recent_returns = state.recent_returns.into();
         // The RNG streams are not saved; they restart from the seed and the step,
         // so a resumed run is as reproducible as an uninterrupted one.
         let reseed = self.job.spec.seed ^ state.steps.rotate_left(32);
         self.rng = rand::rngs::StdRng::seed_from_u64(reseed);
         tch::manual_seed(reseed as i64);
-        let weights = to_safetensors(&self.sac.actor_state(), None).map_err(|e| e.to_string())?;
+        let weights = to_safetensors(&self.sac.actor_state(), None)?;
         self.job.publish_policy(Policy { version: self.version, weights: Arc::new(weights) });
         self.job.counters.updates.store(self.updates, Ordering::Relaxed);
         let name = folder.file_name().and_then(|n| n.to_str()).unwrap_or_default();
@@ -254,7 +200,7 @@ impl<'a> Learner<'a> {
         Ok(())
     }
 
-    fn run(&mut self, rx: &Receiver<LearnerMsg>) -> Result<Outcome, String> {
+    fn run(&mut self, rx: &Receiver<LearnerMsg>) -> Result<Outcome, LearnError> {
         let limiter = self.job.limiter;
         if self.job.spec.irl.is_some() && self.random_returns.is_empty() {
             // The uniformly random policy's return, the zero of `normalized_score`.
@@ -267,17 +213,17 @@ impl<'a> Learner<'a> {
                 match rx.try_recv() {
                     Ok(m) => Some(m),
                     Err(TryRecvError::Empty) => None,
-                    Err(TryRecvError::Disconnected) => return Err("the server dropped the job".into()),
+                    Err(TryRecvError::Disconnected) => return Err(LearnError::Dropped),
                 }
             } else {
                 match rx.recv_timeout(Duration::from_millis(100)) {
                     Ok(m) => Some(m),
                     Err(RecvTimeoutError::Timeout) => None,
-                    Err(RecvTimeoutError::Disconnected) => return Err("the server dropped the job".into()),
+                    Err(RecvTimeoutError::Disconnected) => return Err(LearnError::Dropped),
                 }
             };
             match msg {
-                Some(LearnerMsg::Batch(b)) => self.ingest(b).map_err(io)?,
+                Some(LearnerMsg::Batch(b)) => self.ingest(b)?,
                 Some(LearnerMsg::Eval(e)) => {
                     let was_final = self.on_eval(e)?;
                     if was_final {
@@ -286,7 +232,7 @@ impl<'a> Learner<'a> {
                 }
                 Some(LearnerMsg::Episode(e)) => self.on_episode(e)?,
                 Some(LearnerMsg::Cancel) => {
-                    self.log.flush().map_err(io)?;
+                    self.log.flush()?;
                     return Ok(Outcome::Cancelled);
                 }
                 Some(LearnerMsg::Shutdown) => {
@@ -302,7 +248,7 @@ impl<'a> Learner<'a> {
                 self.schedule_evals()?;
             }
             if self.last_publish.elapsed() >= PUBLISH_EVERY {
-                self.publish().map_err(io)?;
+                self.publish()?;
             }
         }
     }
@@ -336,7 +282,7 @@ impl<'a> Learner<'a> {
         Ok(())
     }
 
-    fn update(&mut self) -> Result<(), String> {
+    fn update(&mut self) -> Result<(), LearnError> {
         let batch = self.ring.sample(self.job.spec.sac.batch_size as usize, &mut self.rng);
         let batch = super::replay::Sample {
             obs: batch.obs.to_device(self.device),
@@ -360,20 +306,20 @@ impl<'a> Learner<'a> {
         let (losses, update_s) = timed(|| self.sac.update(&batch, &rewards));
         self.last_losses = losses;
         if let Some(irl) = self.irl.as_mut() {
-            irl.clock.sac_updates_s += update_s;
+            irl.add_sac_time(update_s);
         }
         self.updates += 1;
         self.job.counters.updates.store(self.updates, Ordering::Relaxed);
         if !self.last_losses.qf.is_finite() || !self.last_losses.actor.is_finite() {
-            return Err(format!("training diverged at update {}: qf loss {}, actor loss {}", self.updates, self.last_losses.qf, self.last_losses.actor));
+            return Err(LearnError::Diverged { update: self.updates, qf: self.last_losses.qf, actor: self.last_losses.actor });
         }
         if self.updates.is_multiple_of(LOSS_EVERY) {
             let l = self.last_losses;
             for (tag, v) in [("losses/qf", l.qf), ("losses/actor", l.actor), ("losses/alpha", l.alpha_loss), ("losses/alpha_value", l.alpha)] {
-                self.log.scalar(tag, self.steps, v).map_err(io)?;
+                self.log.scalar(tag, self.steps, v)?;
             }
             if self.adversarial.is_some() {
-                self.log.scalar("losses/discriminator", self.steps, self.last_disc_loss).map_err(io)?;
+                self.log.scalar("losses/discriminator", self.steps, self.last_disc_loss)?;
             }
         }
         if self.updates.is_multiple_of(self.job.spec.sac.push_every as u64) {
@@ -382,8 +328,8 @@ impl<'a> Learner<'a> {
         Ok(())
     }
 
-    fn push_policy(&mut self) -> Result<Policy, String> {
-        let bytes = to_safetensors(&self.sac.actor_state(), None).map_err(|e| e.to_string())?;
+    fn push_policy(&mut self) -> Result<Policy, LearnError> {
+        let bytes = to_safetensors(&self.sac.actor_state(), None)?;
         self.version += 1;
         let policy = Policy { version: self.version, weights: Arc::new(bytes) };
         self.job.publish_policy(policy.clone());
@@ -392,12 +338,12 @@ impl<'a> Learner<'a> {
     }
 
     /// Requests the periodic evaluations, and the final one when the budget is spent.
-    fn schedule_evals(&mut self) -> Result<(), String> {
+    fn schedule_evals(&mut self) -> Result<(), LearnError> {
         let spec = &self.job.spec;
         let done = self.steps >= spec.total_env_steps && self.updates >= self.job.limiter.final_updates();
-        if done && self.final_version.is_none() {
+        if done && self.evals.final_version.is_none() {
             let policy = self.push_policy()?;
-            self.final_version = Some(policy.version);
+            self.evals.final_version = Some(policy.version);
             self.request_eval(policy);
         } else if self.steps < spec.total_env_steps && self.steps >= self.next_eval_at && self.updates > 0 {
             while self.next_eval_at <= self.steps {
@@ -410,7 +356,7 @@ impl<'a> Learner<'a> {
     }
 
     fn request_eval(&mut self, policy: Policy) {
-        self.evals_out.insert(policy.version, EvalOut { step: self.steps, weights: policy.weights.clone(), requested: Instant::now() });
+        self.evals.asked(policy.version, self.steps, policy.weights.clone());
         self.request_rollout(policy, self.job.spec.eval.episodes, RolloutKind::Eval);
     }
 
@@ -428,74 +374,49 @@ impl<'a> Learner<'a> {
     }
 
     /// Ends the SAC phase of an IRL iteration once its env steps are in and paid for.
-    fn schedule_irl(&mut self) -> Result<(), String> {
+    fn schedule_irl(&mut self) -> Result<(), LearnError> {
         let cap = self.job.counters.cap.load(Ordering::Relaxed);
         let ready = self.steps >= cap && self.updates >= self.job.limiter.updates_due(cap);
         let Some(irl) = self.irl.as_ref() else { return Ok(()) };
-        if ready && irl.awaiting.is_none() && self.final_version.is_none() {
+        if ready && irl.phase == Phase::Sac && self.evals.final_version.is_none() {
             let policy = self.push_policy()?;
             let v = policy.version;
             let n = self.job.spec.irl.as_ref().map_or(10, |s| s.agent_trajs_per_iter);
             self.request_trajectories(policy, n, false);
             if let Some(irl) = self.irl.as_mut() {
-                irl.awaiting = Some(v);
-                irl.clock.rollouts_from = Some(Instant::now());
+                irl.rollouts_asked(v);
             }
         }
         Ok(())
     }
 
-    fn on_episode(&mut self, e: EpisodeData) -> Result<(), String> {
+    fn on_episode(&mut self, e: EpisodeData) -> Result<(), LearnError> {
         if e.policy_version == 0 {
             self.random_returns.push(e.episode_return);
             return Ok(());
         }
         let Some(settings) = self.job.spec.irl.clone() else { return Ok(()) };
         let Some(irl) = self.irl.as_mut() else { return Ok(()) };
-        if irl.awaiting.is_none_or(|v| e.policy_version < v) {
-            return Ok(());
-        }
-        irl.episodes.push(e);
-        if irl.episodes.len() < settings.agent_trajs_per_iter as usize {
-            return Ok(());
-        }
-        // States s_1..s_T of each trajectory, as the expert data holds them.
-        let (n, t, d) = (irl.episodes.len() as i64, self.job.spec.horizon as i64, self.env.obs_dim as i64);
-        let states: Vec<f32> = irl.episodes.iter().flat_map(|ep| ep.obs[d as usize..].iter().copied()).collect();
-        let agent = Tensor::from_slice(&states).view([n, t, d]);
-        irl.episodes.clear();
-        irl.awaiting = None;
-        let rollouts_to = Instant::now();
-        let (last, times) = irl.trainer.iterate(&agent, &mut self.rng);
-        irl.last = last;
-        irl.iteration += 1;
-        let iteration = irl.iteration;
-        let clock = std::mem::replace(&mut irl.clock, IterationClock::start());
-        self.log.scalar("irl/iteration", self.steps, iteration as f64).map_err(io)?;
-        let sac_to = clock.rollouts_from.unwrap_or(rollouts_to);
-        for (tag, seconds) in [
-            ("time/iteration_s", clock.started.elapsed().as_secs_f64()),
-            ("time/sac_phase_s", sac_to.saturating_duration_since(clock.started).as_secs_f64()),
-            ("time/sac_updates_s", clock.sac_updates_s),
-            ("time/rollouts_s", rollouts_to.saturating_duration_since(sac_to).as_secs_f64()),
-            ("time/critic_s", times.critic_s),
-            ("time/reward_s", times.reward_s),
-        ] {
-            self.log.scalar(tag, self.steps, seconds).map_err(io)?;
+        let Some(agent) = irl.take(e) else { return Ok(()) };
+        let report = irl.iterate(&agent, &mut self.rng);
+        let (iteration, last) = (report.iteration, report.losses);
+        self.log.scalar("irl/iteration", self.steps, iteration as f64)?;
+        for (tag, seconds) in report.times {
+            self.log.scalar(tag, self.steps, seconds)?;
         }
         if let Some(w) = last.wasserstein {
-            self.log.scalar("irl/wasserstein", self.steps, w).map_err(io)?;
+            self.log.scalar("irl/wasserstein", self.steps, w)?;
         }
         if let Some(c) = last.critic {
-            self.log.scalar("losses/critic", self.steps, c).map_err(io)?;
+            self.log.scalar("losses/critic", self.steps, c)?;
         }
         if let Some(b) = last.background {
-            self.log.scalar("irl/background_reward", self.steps, b).map_err(io)?;
+            self.log.scalar("irl/background_reward", self.steps, b)?;
         }
-        self.log.scalar("losses/reward", self.steps, last.reward).map_err(io)?;
+        self.log.scalar("losses/reward", self.steps, last.reward)?;
         if iteration >= settings.iterations {
             let policy = self.push_policy()?;
-            self.final_version = Some(policy.version);
+            self.evals.final_version = Some(policy.version);
             self.request_eval(policy);
         } else {
             self.job.counters.cap.fetch_add(settings.sac_steps_per_iter, Ordering::Relaxed);
@@ -511,62 +432,54 @@ impl<'a> Learner<'a> {
     /// Takes an evaluation's result; true when the final one has been logged.
     /// Results are logged in the order their evaluations were asked for (workers
     /// may finish them in any order, or die and have them re-run).
-    fn on_eval(&mut self, e: EvalOutcome) -> Result<bool, String> {
+    fn on_eval(&mut self, e: EvalOutcome) -> Result<bool, LearnError> {
         // The server forwards only results for a pending eval task of the exact
         // version, so every result has its request; one without would have no step.
-        if !self.evals_out.contains_key(&e.policy_version) {
-            tracing::warn!(job = %self.job.id, policy = e.policy_version, "ignoring an evaluation that was not asked for");
+        let version = e.policy_version;
+        let Some(done) = self.evals.back(e) else {
+            tracing::warn!(job = %self.job.id, policy = version, "ignoring an evaluation that was not asked for");
             return Ok(false);
-        }
-        self.evals_back.insert(e.policy_version, e);
+        };
         let mut is_final = false;
-        while let Some(entry) = self.evals_out.first_entry() {
-            let Some(e) = self.evals_back.remove(entry.key()) else { break };
-            let out = entry.remove();
-            is_final |= self.log_eval(e, out)?;
+        for (e, out) in done {
+            is_final |= self.evals.is_final(e.policy_version);
+            self.log_eval(&e, out)?;
         }
         Ok(is_final)
     }
 
-    /// Logs and checkpoints an evaluation; true when it was the final one.
-    fn log_eval(&mut self, e: EvalOutcome, out: EvalOut) -> Result<bool, String> {
+    /// Logs and checkpoints an evaluation.
+    fn log_eval(&mut self, e: &EvalOutcome, out: EvalOut) -> Result<(), LearnError> {
         // Logged at the env step the evaluated policy was taken at, and checkpointed
         // with that policy: training goes on while the workers evaluate.
         let step = out.step;
-        let n = e.returns.len().max(1) as f64;
-        let mean = e.returns.iter().sum::<f64>() / n;
-        let std = (e.returns.iter().map(|r| (r - mean).powi(2)).sum::<f64>() / n).sqrt();
-        self.log.scalar("eval/return", step, mean).map_err(io)?;
-        self.log.scalar("eval/return_std", step, std).map_err(io)?;
-        self.log.scalar("eval/length", step, e.lengths.iter().map(|&l| l as f64).sum::<f64>() / n).map_err(io)?;
-        self.log.scalar("time/eval_s", step, out.requested.elapsed().as_secs_f64()).map_err(io)?;
-        if !e.successes.is_empty() {
-            let rate = e.successes.iter().filter(|&&s| s).count() as f64 / e.successes.len() as f64;
-            self.log.scalar("eval/success_rate", step, rate).map_err(io)?;
-            self.last_success_rate = Some(rate);
+        let s = EvalSummary::of(e);
+        self.log.scalar("eval/return", step, s.mean)?;
+        self.log.scalar("eval/return_std", step, s.std)?;
+        self.log.scalar("eval/length", step, s.mean_length)?;
+        self.log.scalar("time/eval_s", step, out.requested.elapsed().as_secs_f64())?;
+        if let Some(rate) = s.success_rate {
+            self.log.scalar("eval/success_rate", step, rate)?;
         }
-        if !e.reached.is_empty() {
-            let rate = e.reached.iter().filter(|&&s| s).count() as f64 / e.reached.len() as f64;
-            self.log.scalar("eval/reached_rate", step, rate).map_err(io)?;
+        if let Some(rate) = s.reached_rate {
+            self.log.scalar("eval/reached_rate", step, rate)?;
         }
         if let Some(settings) = &self.job.spec.irl {
             let expert = settings.expert_return;
             if expert.is_finite() && expert > 0.0 {
-                self.log.scalar("eval/expert_ratio", step, (mean / expert).min(1.0)).map_err(io)?;
+                self.log.scalar("eval/expert_ratio", step, (s.mean / expert).min(1.0))?;
             }
             if !self.random_returns.is_empty() {
                 let random = self.random_returns.iter().sum::<f64>() / self.random_returns.len() as f64;
                 if (expert - random).abs() > 1e-9 {
-                    self.log.scalar("eval/normalized_score", step, (mean - random) / (expert - random)).map_err(io)?;
+                    self.log.scalar("eval/normalized_score", step, (s.mean - random) / (expert - random))?;
                 }
             }
         }
-        tracing::info!(job = %self.job.id, env_steps = step, policy = e.policy_version, "eval return {mean:.1} ± {std:.1}");
-        self.last_eval = Some(mean);
-        self.checkpoint(Some((mean, out.weights)))?;
-        let is_final = self.final_version.is_some_and(|v| e.policy_version >= v);
-        self.publish().map_err(io)?;
-        Ok(is_final)
+        tracing::info!(job = %self.job.id, env_steps = step, policy = e.policy_version, "eval return {:.1} ± {:.1}", s.mean, s.std);
+        self.checkpoint(Some((&s, out.weights)))?;
+        self.publish()?;
+        Ok(())
     }
 
     fn resume_state(&self) -> ResumeState {
@@ -577,9 +490,9 @@ impl<'a> Learner<'a> {
             policy_version: self.version,
             next_eval_at: self.next_eval_at,
             rollouts_requested: self.rollouts_requested,
-            best_eval: self.best_eval.clone(),
-            last_eval: self.last_eval,
-            last_success_rate: self.last_success_rate,
+            best_eval: self.evals.best.clone(),
+            last_eval: self.evals.last_return,
+            last_success_rate: self.evals.last_success_rate,
             recent_returns: self.recent_returns.iter().copied().collect(),
             irl_iteration: self.irl.as_ref().map_or(0, |i| i.iteration),
             random_returns: self.random_returns.clone(),
@@ -588,13 +501,14 @@ impl<'a> Learner<'a> {
 
     /// Writes a checkpoint of the training state at the current step. With an
     /// evaluation, `policy.safetensors` is the evaluated policy (what "best" means).
-    fn checkpoint(&mut self, eval: Option<(f64, Arc<Vec<u8>>)>) -> Result<(), String> {
-        let eval_return = eval.as_ref().map(|(r, _)| *r);
+    fn checkpoint(&mut self, eval: Option<(&EvalSummary, Arc<Vec<u8>>)>) -> Result<(), LearnError> {
+        let eval_return = eval.as_ref().map(|(s, _)| s.mean);
+        let summary = eval.as_ref().map(|(s, _)| (*s).clone());
         let actor = match eval.map(|(_, w)| w) {
             Some(weights) => weights.as_ref().clone(),
-            None => to_safetensors(&self.sac.actor_state(), None).map_err(|e| e.to_string())?,
+            None => to_safetensors(&self.sac.actor_state(), None)?,
         };
-        let full = to_safetensors(&self.sac.named_state(), None).map_err(|e| e.to_string())?;
+        let full = to_safetensors(&self.sac.named_state(), None)?;
         let manifest = Manifest {
             job_id: self.job.id.clone(),
             env: self.job.spec.env.clone(),
@@ -615,12 +529,12 @@ impl<'a> Learner<'a> {
         let mut files = vec![("policy.safetensors".to_string(), actor), ("sac.safetensors".to_string(), full)];
         let mut manifest = manifest;
         if let Some(disc) = &self.adversarial {
-            files.push(("disc.safetensors".into(), to_safetensors(&disc.named_state(), None).map_err(|e| e.to_string())?));
+            files.push(("disc.safetensors".into(), to_safetensors(&disc.named_state(), None)?));
             manifest.files.push(("disc.safetensors".into(), "the f-MAX-RKL / GAIL discriminator and its Adam moments".into()));
         }
         if let Some(irl) = &self.irl {
-            files.push(("reward.safetensors".into(), to_safetensors(&irl.trainer.reward_state(), None).map_err(|e| e.to_string())?));
-            files.push(("irl.safetensors".into(), to_safetensors(&irl.trainer.named_state(), None).map_err(|e| e.to_string())?));
+            files.push(("reward.safetensors".into(), to_safetensors(&irl.trainer.reward_state(), None)?));
+            files.push(("irl.safetensors".into(), to_safetensors(&irl.trainer.named_state(), None)?));
             manifest.files.push(("reward.safetensors".into(), "learned reward r_θ state_dict (fc1, fc2, fc3), bounded to ±10 as `reward.bound` says".into()));
             manifest.files.push(("irl.safetensors".into(), "reward, critic and their optimiser moments".into()));
             manifest.reward = self.job.spec.irl.as_ref().map(|s| RewardManifest {
@@ -635,33 +549,30 @@ impl<'a> Learner<'a> {
             });
         }
         let folder = checkpoint::folder_name(self.steps);
-        if let Some(r) = eval_return {
-            let key = (self.last_success_rate.unwrap_or(0.0), r);
-            if self.best_eval.as_ref().is_none_or(|(best, _)| checkpoint::outranks(key, *best)) {
-                self.best_eval = Some((key, folder.clone()));
-            }
+        if let Some(s) = &summary {
+            self.evals.record(s, &folder);
         }
         // Flushed first, so the rows `resume.json` counts are all on disk.
-        self.log.flush().map_err(io)?;
-        files.extend(resume::files(&self.resume_state(), &self.ring)?);
+        self.log.flush()?;
+        files.extend(resume::files(&self.resume_state(), &self.ring).map_err(LearnError::Checkpoint)?);
         manifest.files.push((resume::STATE_FILE.into(), "counters and bookkeeping to resume the job".into()));
         manifest.files.push((resume::REPLAY_FILE.into(), format!("the newest replay rows (up to {}) to resume the job", resume::REPLAY_ROWS)));
         let dir = self.host.run_dir(&self.job.id).join("checkpoints");
-        checkpoint::write(&dir, &manifest, &files).map_err(io)?;
+        checkpoint::write(&dir, &manifest, &files)?;
         for file in files.iter().map(|(f, _)| f.as_str()).chain(["manifest.json"]) {
             let kind = match file {
                 "manifest.json" => "manifest",
                 "reward.safetensors" => "reward",
                 _ => "checkpoint",
             };
-            self.host.register_artifact(&self.job.id, &format!("checkpoints/{folder}/{file}"), kind)?;
+            self.host.register_artifact(&self.job.id, &format!("checkpoints/{folder}/{file}"), kind).map_err(LearnError::Host)?;
         }
-        let best = self.best_eval.as_ref().map(|(_, f)| f.as_str());
-        for gone in checkpoint::prune(&dir, KEEP_CHECKPOINTS, best).map_err(io)? {
-            self.host.forget_artifacts_under(&self.job.id, &format!("checkpoints/{gone}/"))?;
+        let best = self.evals.best_folder();
+        for gone in checkpoint::prune(&dir, KEEP_CHECKPOINTS, best)? {
+            self.host.forget_artifacts_under(&self.job.id, &format!("checkpoints/{gone}/")).map_err(LearnError::Host)?;
         }
-        if let Some((_, best)) = &self.best_eval {
-            crate::store::atomic::write_atomic(&dir.join("best.txt"), best.as_bytes()).map_err(io)?;
+        if let Some(best) = self.evals.best_folder() {
+            crate::store::atomic::write_atomic(&dir.join("best.txt"), best.as_bytes())?;
         }
         Ok(())
     }
@@ -692,30 +603,27 @@ impl<'a> Learner<'a> {
             updates_per_s,
             env_steps_per_s,
             episodic_return: (!self.recent_returns.is_empty()).then(|| self.recent_returns.iter().sum::<f64>() / self.recent_returns.len() as f64),
-            eval_return: self.last_eval,
-            eval_success_rate: self.last_success_rate,
+            eval_return: self.evals.last_return,
+            eval_success_rate: self.evals.last_success_rate,
             workers,
             policy_version: self.version,
         };
         let metrics = self.log.take_pending();
-        self.host.publish(&self.job.id, progress, metrics, self.best_eval.as_ref().map(|((_, r), _)| *r));
+        self.host.publish(&self.job.id, progress, metrics, self.evals.best_return());
         Ok(())
     }
 }
 
 /// The first `expert_trajs` trajectories of the job's dataset, `[N, T, d]`.
-fn expert_states(dir: &std::path::Path, settings: &crate::spec::IrlSettings, env: &EnvInfo) -> Result<Tensor, String> {
-    let meta = crate::store::dataset::read_meta(dir, &settings.dataset).map_err(|e| format!("dataset `{}`: {e}", settings.dataset))?;
-    let states = crate::store::dataset::read_states(dir, &meta).map_err(|e| format!("dataset `{}`: {e}", settings.dataset))?;
-    crate::store::dataset::check_states(&states, env.obs_dim, &meta.env).map_err(|e| format!("dataset `{}`: {e}", settings.dataset))?;
+fn expert_states(dir: &std::path::Path, settings: &crate::spec::IrlSettings, env: &EnvInfo) -> Result<Tensor, LearnError> {
+    let bad = |e: crate::store::dataset::DatasetError| LearnError::Dataset { id: settings.dataset.clone(), problem: e.to_string() };
+    let meta = crate::store::dataset::read_meta(dir, &settings.dataset).map_err(bad)?;
+    let states = crate::store::dataset::read_states(dir, &meta).map_err(bad)?;
+    crate::store::dataset::check_states(&states, env.obs_dim, &meta.env).map_err(bad)?;
     let (_, t, d) = states.dim();
     let n = settings.expert_trajs as usize;
     let flat: Vec<f32> = states.iter().take(n * t * d).copied().collect();
     Ok(Tensor::from_slice(&flat).view([n as i64, t as i64, d as i64]))
-}
-
-fn io(e: std::io::Error) -> String {
-    format!("run folder: {e}")
 }
 
 #[cfg(test)]
@@ -848,7 +756,7 @@ mod tests {
     fn run_on_thread(
         host: &std::sync::Arc<TestHost>,
         link: &std::sync::Arc<JobLink>,
-    ) -> (Sender<LearnerMsg>, std::thread::JoinHandle<Result<Outcome, String>>) {
+    ) -> (Sender<LearnerMsg>, std::thread::JoinHandle<Result<Outcome, LearnError>>) {
         let (tx, rx) = channel();
         let (host, link) = (host.clone(), link.clone());
         (tx, std::thread::spawn(move || run(host.as_ref(), &link, &ENV, &rx)))
@@ -925,6 +833,6 @@ mod tests {
         let link = JobLink::new("j-test".into(), resolve(&parse_toml(text).unwrap(), None).unwrap(), None);
         let (_tx, rx) = channel();
         let err = run(&TestHost::new(), &link, &EnvInfo { obs_dim: 4, act_dim: 2, max_episode_steps: 100 }, &rx).err().unwrap();
-        assert_eq!(err, "reward.checkpoint: no job `j-gone`");
+        assert_eq!(err.to_string(), "reward.checkpoint: no job `j-gone`");
     }
 }
