@@ -69,7 +69,7 @@ fn main() {
     let mut step = |rng: &mut StdRng| {
         let batch = ring.sample(BATCH, rng);
         let rewards = batch.rewards.shallow_clone();
-        sac.update(&batch, &rewards)
+        sac.update(&batch, &rewards, rng)
     };
     for _ in 0..args.warmup {
         step(&mut rng);

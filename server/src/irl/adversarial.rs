@@ -8,6 +8,7 @@ use super::nets::TanhMlp;
 use super::obs_norm::{maybe_apply, ObsNorm};
 use super::wasserstein::gradient_penalty;
 use crate::nn::optim::{copy_named, OptimConfig, Optimizer};
+use crate::nn::random;
 use crate::spec::{Algorithm, IrlSettings};
 use rand::Rng;
 use std::collections::HashMap;
@@ -52,7 +53,7 @@ impl AdversarialTrainer {
         let len = self.expert.size()[0];
         let idx: Vec<i64> = (0..n).map(|_| rng.random_range(0..len)).collect();
         let expert = self.expert.index_select(0, &Tensor::from_slice(&idx).to_device(self.device));
-        let eps = Tensor::rand([n], (Kind::Float, self.device));
+        let eps = random::uniform(rng, &[n], self.device);
         let net = &self.net;
         let loss = bce_loss(&net.forward(&expert), &net.forward(&agent)) + self.lambda * gradient_penalty(|x| net.forward(x), &expert, &agent, &eps);
         self.opt.minimize(&loss);

@@ -9,6 +9,7 @@ use super::obs_norm::{maybe_apply, ObsNorm};
 use super::wasserstein::{clip_weights, critic_loss, gradient_penalty};
 use crate::metrics::timing::timed;
 use crate::nn::optim::{copy_named, OptimConfig, Optimizer, Rule};
+use crate::nn::random;
 use crate::spec::{Algorithm, Background, Constraint, IrlSettings, RewardSource};
 use crate::store::checkpoint::ObsNormStats;
 use rand::seq::index::sample;
@@ -141,7 +142,7 @@ impl IrlTrainer {
             let loss = match (self.settings.algorithm, self.settings.constraint) {
                 (Algorithm::StIrl, Constraint::WeightClip) => critic_loss(&self.critic.forward(&a), &self.critic.forward(&e)),
                 (Algorithm::StIrl, Constraint::GradientPenalty) => {
-                    let eps = Tensor::rand([batch as i64], (Kind::Float, self.device));
+                    let eps = random::uniform(rng, &[batch as i64], self.device);
                     let critic = &self.critic;
                     critic_loss(&critic.forward(&a), &critic.forward(&e)) + self.settings.critic.lambda * gradient_penalty(|x| critic.forward(x), &e, &a, &eps)
                 }

@@ -36,10 +36,11 @@ impl Actor {
         (latent.apply(&self.mu), log_std)
     }
 
-    /// A reparameterised sample `a = tanh(mu + std * eps)` and its log-probability.
-    pub fn sample(&self, obs: &Tensor) -> (Tensor, Tensor) {
+    /// A reparameterised sample `a = tanh(mu + std * eps)` and its log-probability;
+    /// `eps` is standard normal noise of the actions' shape, from the job's own RNG.
+    pub fn sample(&self, obs: &Tensor, eps: &Tensor) -> (Tensor, Tensor) {
         let (mu, log_std) = self.gaussian(obs);
-        let u = &mu + log_std.exp() * mu.randn_like();
+        let u = &mu + log_std.exp() * eps;
         let log_prob = squashed_log_prob(&u, &mu, &log_std);
         (u.tanh(), log_prob)
     }
@@ -94,7 +95,7 @@ mod tests {
         let vs = nn::VarStore::new(tch::Device::Cpu);
         let actor = Actor::new(&vs.root(), 4, 2, &[8]);
         let obs = Tensor::randn([64, 4], (tch::Kind::Float, tch::Device::Cpu)) * 100.0;
-        let (a, logp) = actor.sample(&obs);
+        let (a, logp) = actor.sample(&obs, &Tensor::randn([64, 2], (tch::Kind::Float, tch::Device::Cpu)));
         assert!(f64::try_from(a.abs().max()).unwrap() <= 1.0);
         assert_eq!(logp.size(), [64]);
         assert!(bool::try_from(logp.isfinite().all()).unwrap());

@@ -18,6 +18,7 @@ use crate::learn::resume::{self, ResumeState};
 use crate::metrics::rate::RateMeter;
 use crate::metrics::run_log::RunLog;
 use crate::metrics::timing::timed;
+use crate::nn::random;
 use crate::nn::weights::{from_safetensors, to_safetensors};
 use crate::spec::parse_device;
 use crate::store::checkpoint::{self, Manifest, RewardManifest};
@@ -95,7 +96,6 @@ impl<'a> Learner<'a> {
         if spec.learner.threads > 0 {
             tch::set_num_threads(spec.learner.threads as i32);
         }
-        tch::manual_seed(spec.seed as i64);
         let config = SacConfig {
             hidden: spec.sac.hidden.iter().map(|&h| h as i64).collect(),
             lr: spec.sac.lr,
@@ -113,27 +113,37 @@ impl<'a> Learner<'a> {
         let keep_rows = resume.as_ref().map(|(_, s)| s.metrics_rows);
         let log = RunLog::open(&host.run_dir(&job.id), keep_rows).map_err(LearnError::MetricFiles)?;
         let expert = spec.irl.as_ref().map(|s| expert_states(&host.datasets_dir(), s, env)).transpose()?;
-        let (irl, adversarial) = match (&spec.irl, expert) {
-            (Some(settings), Some(expert)) if settings.algorithm.is_adversarial() => (None, Some(AdversarialTrainer::new(settings, &expert, device))),
-            (Some(settings), Some(expert)) => {
-                let trainer = IrlTrainer::new(settings.clone(), expert, device);
-                (Some(IrlLoop::new(trainer, settings.agent_trajs_per_iter, spec.horizon, env.obs_dim)), None)
-            }
-            _ => (None, None),
-        };
-        let frozen_reward = match &spec.reward_checkpoint {
+        // Training draws its noise from the job's own RNG (`nn::random`); only the
+        // initial weights come from libtorch's process-wide generator, seeded here.
+        let reward_checkpoint = match &spec.reward_checkpoint {
             Some(reference) => {
                 let ckpt = host.reward_checkpoint(reference).map_err(|e| spec_error("reward.checkpoint", e))?;
                 frozen::check_fits(&ckpt, reference, &spec.env, env.obs_dim).map_err(|e| spec_error("reward.checkpoint", e))?;
-                Some(FrozenReward::load(&ckpt, device).map_err(LearnError::Checkpoint)?)
+                Some(ckpt)
             }
             None => None,
         };
+        // A frozen reward's net is made (then overwritten) inside too, as any
+        // network made while another job seeds would shift that job's draws.
+        let (sac, irl, adversarial, frozen) = random::with_torch_seed(spec.seed, || {
+            let sac = Sac::new(config, env.obs_dim as i64, env.act_dim as i64, device);
+            let (irl, adversarial) = match (&spec.irl, expert) {
+                (Some(settings), Some(expert)) if settings.algorithm.is_adversarial() => (None, Some(AdversarialTrainer::new(settings, &expert, device))),
+                (Some(settings), Some(expert)) => {
+                    let trainer = IrlTrainer::new(settings.clone(), expert, device);
+                    (Some(IrlLoop::new(trainer, settings.agent_trajs_per_iter, spec.horizon, env.obs_dim)), None)
+                }
+                _ => (None, None),
+            };
+            let frozen = reward_checkpoint.map(|ckpt| FrozenReward::load(&ckpt, device)).transpose();
+            (sac, irl, adversarial, frozen)
+        });
+        let frozen_reward = frozen.map_err(LearnError::Checkpoint)?;
         let mut learner = Self {
             host,
             job,
             env: env.clone(),
-            sac: Sac::new(config, env.obs_dim as i64, env.act_dim as i64, device),
+            sac,
             ring: ReplayRing::new(capacity, env.obs_dim as usize, env.act_dim as usize),
             rng: rand::rngs::StdRng::seed_from_u64(spec.seed),
             device,
@@ -191,7 +201,6 @@ impl<'a> Learner<'a> {
         // so a resumed run is as reproducible as an uninterrupted one.
         let reseed = self.job.spec.seed ^ state.steps.rotate_left(32);
         self.rng = rand::rngs::StdRng::seed_from_u64(reseed);
-        tch::manual_seed(reseed as i64);
         let weights = to_safetensors(&self.sac.actor_state(), None)?;
         self.job.publish_policy(Policy { version: self.version, weights: Arc::new(weights) });
         self.job.counters.updates.store(self.updates, Ordering::Relaxed);
@@ -303,7 +312,7 @@ impl<'a> Learner<'a> {
             (None, None, Some(reward)) => reward.score(&batch.obs),
             (None, None, None) => batch.rewards.shallow_clone(),
         };
-        let (losses, update_s) = timed(|| self.sac.update(&batch, &rewards));
+        let (losses, update_s) = timed(|| self.sac.update(&batch, &rewards, &mut self.rng));
         self.last_losses = losses;
         if let Some(irl) = self.irl.as_mut() {
             irl.add_sac_time(update_s);
@@ -691,10 +700,16 @@ mod tests {
 
     /// A small rl job: 400 env steps, updates from step 100, an evaluation every 100.
     fn link() -> JobLink {
-        let text = "kind = \"rl\"\nenv = \"Pendulum-v1\"\ntotal_env_steps = 400\nseed = 3\n\
+        link_with("j-test", 3)
+    }
+
+    fn link_with(id: &str, seed: u64) -> JobLink {
+        let text = format!(
+            "kind = \"rl\"\nenv = \"Pendulum-v1\"\ntotal_env_steps = 400\nseed = {seed}\n\
                     [sac]\nhidden = [8, 8]\nbatch_size = 16\nlearning_starts = 100\n\
-                    [eval]\nevery_steps = 100\nepisodes = 2\n[learner]\nthreads = 1\n";
-        JobLink::new("j-test".into(), resolve(&parse_toml(text).unwrap(), None).unwrap(), None)
+                    [eval]\nevery_steps = 100\nepisodes = 2\n[learner]\nthreads = 1\n"
+        );
+        JobLink::new(id.into(), resolve(&parse_toml(&text).unwrap(), None).unwrap(), None)
     }
 
     /// `n` transitions of a made-up env whose reward is the first coordinate.
@@ -744,13 +759,48 @@ mod tests {
         }
     }
 
-    fn eval_rows(host: &TestHost) -> Vec<(u64, f64)> {
-        let text = std::fs::read_to_string(host.run_dir("j-test").join("metrics.jsonl")).unwrap();
+    /// (step, value) of the `tag` rows of `job`'s metrics, or of every `losses/*` row with `losses/`.
+    fn rows(host: &TestHost, job: &str, tag: &str) -> Vec<(u64, f64)> {
+        let text = std::fs::read_to_string(host.run_dir(job).join("metrics.jsonl")).unwrap();
         text.lines()
             .map(|l| serde_json::from_str::<serde_json::Value>(l).unwrap())
-            .filter(|r| r["tag"] == "eval/return")
+            .filter(|r| r["tag"].as_str().is_some_and(|t| t == tag || (tag.ends_with('/') && t.starts_with(tag))))
             .map(|r| (r["step"].as_u64().unwrap(), r["value"].as_f64().unwrap()))
             .collect()
+    }
+
+    fn eval_rows(host: &TestHost) -> Vec<(u64, f64)> {
+        rows(host, "j-test", "eval/return")
+    }
+
+    /// Runs `link`'s job to its end on `host`: 4 batches as granted, every evaluation answered.
+    fn run_to_end(host: std::sync::Arc<TestHost>, link: std::sync::Arc<JobLink>) {
+        let (tx, learner) = run_on_thread(&host, &link);
+        feed(&tx, &link, 4);
+        for r in rollouts(&link, 3) {
+            tx.send(eval_result(r.policy.version, 0.0)).unwrap();
+        }
+        let ended = learner.join().unwrap();
+        assert!(matches!(ended, Ok(Outcome::Succeeded)), "{ended:?}");
+    }
+
+    /// A job's randomness is its own: run beside another job, with its own seed, it
+    /// logs the same losses, to the bit, as when it runs alone.
+    #[test]
+    fn a_job_beside_another_learns_exactly_as_alone() {
+        let alone = std::sync::Arc::new(TestHost::new());
+        run_to_end(alone.clone(), std::sync::Arc::new(link_with("j-a", 3)));
+        let beside = std::sync::Arc::new(TestHost::new());
+        let other = {
+            let host = beside.clone();
+            std::thread::spawn(move || run_to_end(host, std::sync::Arc::new(link_with("j-b", 9))))
+        };
+        run_to_end(beside.clone(), std::sync::Arc::new(link_with("j-a", 3)));
+        other.join().unwrap();
+        let losses = rows(&alone, "j-a", "losses/");
+        assert_eq!(losses.len(), 12, "losses/{{qf, actor, alpha, alpha_value}} at updates 100, 200 and 300: {losses:?}");
+        assert_eq!(losses, rows(&beside, "j-a", "losses/"));
+        assert_ne!(losses, rows(&beside, "j-b", "losses/"), "another seed learns otherwise");
     }
 
     fn run_on_thread(

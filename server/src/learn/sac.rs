@@ -12,6 +12,7 @@ use super::polyak::polyak_update;
 use super::replay::Sample;
 use super::twin_q::TwinQ;
 use crate::nn::optim::{copy_named, OptimConfig, Optimizer};
+use crate::nn::random;
 use std::collections::HashMap;
 use tch::{nn, Device, Kind, Tensor};
 
@@ -52,6 +53,8 @@ pub struct Sac {
     pub target_vs: nn::VarStore,
     pub target: TwinQ,
     pub log_alpha: Tensor,
+    act_dim: i64,
+    device: Device,
     actor_opt: Optimizer,
     critic_opt: Optimizer,
     alpha_opt: Option<Optimizer>,
@@ -84,6 +87,8 @@ impl Sac {
             target_vs,
             target,
             log_alpha,
+            act_dim,
+            device,
         }
     }
 
@@ -92,18 +97,20 @@ impl Sac {
     }
 
     /// The critic target `y` of step 2, without gradients.
-    pub fn target_values(&self, batch: &Sample, rewards: &Tensor, alpha: f64) -> Tensor {
+    pub fn target_values(&self, batch: &Sample, rewards: &Tensor, alpha: f64, eps: &Tensor) -> Tensor {
         tch::no_grad(|| {
-            let (next_act, next_logp) = self.actor.sample(&batch.next_obs);
+            let (next_act, next_logp) = self.actor.sample(&batch.next_obs, eps);
             let next_q = self.target.forward(&batch.next_obs, &next_act).amin(0, false);
             soft_target(rewards, &batch.terminated, &next_q, &next_logp, alpha, self.config.gamma)
         })
     }
 
     /// One gradient step on a minibatch. `rewards` is the batch's reward column,
-    /// or a relabelled one in IRL jobs.
-    pub fn update(&mut self, batch: &Sample, rewards: &Tensor) -> Losses {
-        let (pi_act, pi_logp) = self.actor.sample(&batch.obs);
+    /// or a relabelled one in IRL jobs. The actor's sampling noise comes from `rng`.
+    pub fn update(&mut self, batch: &Sample, rewards: &Tensor, rng: &mut impl rand::Rng) -> Losses {
+        let shape = [batch.obs.size()[0], self.act_dim];
+        let (pi_eps, next_eps) = (random::normal(rng, &shape, self.device), random::normal(rng, &shape, self.device));
+        let (pi_act, pi_logp) = self.actor.sample(&batch.obs, &pi_eps);
 
         // As in SB3, this step uses α from before its own α update.
         let alpha = self.alpha();
@@ -114,7 +121,7 @@ impl Sac {
             losses.alpha_loss = f64::try_from(&loss).unwrap_or(f64::NAN);
         }
 
-        let y = self.target_values(batch, rewards, alpha);
+        let y = self.target_values(batch, rewards, alpha, &next_eps);
         let q = self.critic.forward(&batch.obs, &batch.actions);
         let qf_loss = 0.5 * (q - y.unsqueeze(0)).square().mean_dim(-1, false, Kind::Float).sum(Kind::Float);
         self.critic_opt.minimize(&qf_loss);
@@ -205,8 +212,9 @@ mod tests {
             terminated: Tensor::zeros([8], (Kind::Float, Device::Cpu)),
         };
         let rewards = batch.rewards.shallow_clone();
+        let mut rng = <rand::rngs::StdRng as rand::SeedableRng>::seed_from_u64(0);
         for _ in 0..3 {
-            let l = sac.update(&batch, &rewards);
+            let l = sac.update(&batch, &rewards, &mut rng);
             assert!(l.qf.is_finite() && l.actor.is_finite());
         }
         assert!((sac.alpha() - 0.2).abs() < 1e-6);

@@ -3,4 +3,5 @@
 
 pub mod init;
 pub mod optim;
+pub mod random;
 pub mod weights;
