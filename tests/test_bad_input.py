@@ -38,6 +38,14 @@ def test_bad_specs_are_refused_with_the_field_named(server, start_worker, tmp_pa
     assert unknown_field.returncode == 1
     assert "unknown field `learning_rate`" in unknown_field.stderr
 
+    # One submit must not be able to make the server allocate without bound: the
+    # replay ring of 10^12 rows is refused against --max-job-memory (4 GiB by default).
+    huge = edit_spec(SPEC, {"total_env_steps": 10**12}, add={"sac.buffer_size": 10**12})
+    too_big = cli(server, "submit", str(spec_with(tmp_path, "d.toml", huge)))
+    assert too_big.returncode == 1
+    assert "invalid job spec: sac.buffer_size: the learner would need " in too_big.stderr, too_big.stderr
+    assert "over the server's --max-job-memory of 4.0 GiB (4294967296 bytes); lower sac.buffer_size" in too_big.stderr
+
     # Through the gRPC API directly, the status code is INVALID_ARGUMENT.
     try:
         server.jobs.SubmitJob(jobs_pb2.SubmitJobRequest(spec=jobs_pb2.JobSpec(kind="rl", env="Hopper-v5", sac=jobs_pb2.SacSpec(lr=-1.0))))

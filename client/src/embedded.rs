@@ -197,6 +197,7 @@ pub fn server_args(data_dir: PathBuf) -> ServerArgs {
         data_dir,
         heartbeat_ms: 1000,
         lease_ms: 5000,
+        max_job_memory: 4 << 30,
         shutdown_deadline_s: 10,
         ready_file: None,
         security: SecurityArgs { client_token: Some(Secret::generate()), worker_token: Some(Secret::generate()), ..SecurityArgs::default() },

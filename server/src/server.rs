@@ -42,6 +42,11 @@ pub struct ServerArgs {
     /// A worker silent for this long loses its lease and its tasks (milliseconds).
     #[arg(long, env = "STIRL_LEASE_MS", default_value_t = 5000)]
     pub lease_ms: u64,
+    /// The most one job's learner may allocate (replay ring, networks, batches):
+    /// bytes, or a number with KiB, MiB or GiB. A bigger job is refused at submit,
+    /// naming the spec field that costs the most.
+    #[arg(long, env = "STIRL_MAX_JOB_MEMORY", default_value = "4GiB", value_parser = crate::spec::memory::parse_size)]
+    pub max_job_memory: u64,
     /// On SIGINT/SIGTERM, wait this long for learners to checkpoint (seconds).
     #[arg(long, env = "STIRL_SHUTDOWN_DEADLINE_S", default_value_t = 10)]
     pub shutdown_deadline_s: u64,
@@ -151,6 +156,7 @@ pub async fn start(args: &ServerArgs) -> Result<RunningServer, StartError> {
         heartbeat: Duration::from_millis(args.heartbeat_ms),
         lease: Duration::from_millis(args.lease_ms),
         max_message_bytes: MAX_BATCH_BYTES,
+        max_job_memory: args.max_job_memory,
     })?;
     let (stop, stop_rx) = watch::channel(false);
     let listener = bind(args.listen).await?;

@@ -1389,6 +1389,7 @@ fn fuzz_dataset_import() {
     use stirl_server::learn::link::EnvInfo;
     let data = tempfile::tempdir().unwrap();
     let service = Service::open(ServiceConfig {
+        max_job_memory: 4 << 30,
         data_dir: data.path().to_path_buf(),
         heartbeat: std::time::Duration::from_secs(1),
         lease: std::time::Duration::from_secs(5),

@@ -55,6 +55,8 @@ pub struct ServiceConfig {
     pub heartbeat: Duration,
     pub lease: Duration,
     pub max_message_bytes: usize,
+    /// What one job's learner may allocate (`--max-job-memory`), in bytes.
+    pub max_job_memory: u64,
 }
 
 pub struct Service {
@@ -155,6 +157,10 @@ impl Service {
         let lookup = |id: &str| self.registry.dataset(id).ok().flatten();
         let spec = spec::resolve(wire, Some(&lookup))?;
         self.check_env(&spec.env, "invalid job spec")?;
+        // The env's widths are known here for transfer jobs only; 1 is a lower bound
+        // for the rest, which the learner's start checks again with the real ones.
+        let (obs_dim, act_dim) = target.map_or((1, 1), |t| (t.obs_dim, t.act_dim));
+        spec::memory::check(&spec, obs_dim, act_dim, self.config.max_job_memory)?;
         if let Some(reference) = &spec.reward_checkpoint {
             let refuse = |problem| SpecError { field: "reward.checkpoint".into(), problem };
             let ckpt = self.reward_checkpoint(reference).map_err(refuse)?;
@@ -272,6 +278,10 @@ impl Service {
 
     /// A worker described the env: start the job's learner thread.
     pub fn start_learning(self: &Arc<Self>, job: &Arc<JobRuntime>, env: EnvInfo) {
+        if let Err(e) = spec::memory::check(&job.spec, env.obs_dim, env.act_dim, self.config.max_job_memory) {
+            self.finish(&job.id, JobState::Failed, &e.to_string());
+            return;
+        }
         *lock(&job.env) = Some(env.clone());
         let (tx, rx) = std::sync::mpsc::channel();
         *lock(&job.learner) = Some(tx);

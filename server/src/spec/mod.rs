@@ -5,6 +5,8 @@
 //! bad spec is refused at submit with the offending field named.
 
 use crate::store::dataset::DatasetMeta;
+pub mod memory;
+
 use serde::Serialize;
 use stirl_proto::v1::{CollectSpec, CriticSpec, EvalSpec, IrlSpec, JobSpec, LearnerSpec, RewardSpec, RolloutSpec, SacSpec};
 
