@@ -59,7 +59,6 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import grpc
-
 from stirl.v1 import jobs_pb2, jobs_pb2_grpc
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
@@ -87,8 +86,7 @@ def spawn(cmd: list[str], log: Path, pgid: int) -> subprocess.Popen:
     if SETPRIV:
         cmd = [SETPRIV, "--pdeathsig", "TERM", "--", *cmd]
     with open(log, "ab") as f:
-        return subprocess.Popen(cmd, stdout=f, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
-                                process_group=pgid, env=child_env())
+        return subprocess.Popen(cmd, stdout=f, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, process_group=pgid, env=child_env())
 
 
 def child_env(**extra: str) -> dict[str, str]:
@@ -151,13 +149,14 @@ def _raise_interrupt(signum, _frame):
 
 # --------------------------------------------------------------------------- /proc
 
+
 def cpu_seconds(pid: int) -> float | None:
     """utime + stime of a process (all its threads), in seconds."""
     try:
         stat = Path(f"/proc/{pid}/stat").read_text()
     except OSError:
         return None
-    fields = stat[stat.rindex(")") + 2:].split()  # after "pid (comm) "; field 3 is fields[0]
+    fields = stat[stat.rindex(")") + 2 :].split()  # after "pid (comm) "; field 3 is fields[0]
     return (int(fields[11]) + int(fields[12])) / CLK_TCK
 
 
@@ -191,6 +190,7 @@ def machine_busy() -> tuple[float, float]:
 
 # --------------------------------------------------------------------------- server access
 
+
 @dataclass
 class Server:
     proc: subprocess.Popen
@@ -220,8 +220,7 @@ def metric_sum(text: str, prefix: str) -> float:
 def start_server(tmp: Path) -> Server:
     ready = tmp / "ready.json"
     log = tmp / "server.log"
-    proc = spawn([binary("stirl-server"), "--listen", "127.0.0.1:0", "--metrics-listen", "127.0.0.1:0",
-                  "--data-dir", str(tmp / "data"), "--ready-file", str(ready)], log, 0)
+    proc = spawn([binary("stirl-server"), "--listen", "127.0.0.1:0", "--metrics-listen", "127.0.0.1:0", "--data-dir", str(tmp / "data"), "--ready-file", str(ready)], log, 0)
     deadline = time.monotonic() + 60
     while not ready.exists():
         if proc.poll() is not None:
@@ -237,7 +236,7 @@ def start_server(tmp: Path) -> Server:
 
 def job_spec_toml(k: int, args: argparse.Namespace) -> str:
     learning = args.utd > 0
-    return f"""# bench/load.py job {k}: {'SAC with a low update-to-data ratio' if learning else 'uniform random actions for the whole run (no learner work)'}
+    return f"""# bench/load.py job {k}: {"SAC with a low update-to-data ratio" if learning else "uniform random actions for the whole run (no learner work)"}
 kind = "rl"
 name = "load-{k}"
 env = "{args.env}"
@@ -272,6 +271,7 @@ def learner_note(args: argparse.Namespace) -> str:
 
 
 # --------------------------------------------------------------------------- worker logs
+
 
 @dataclass
 class WorkerStats:
@@ -315,6 +315,7 @@ def min_max(xs: list[float]) -> float:
 
 # --------------------------------------------------------------------------- the run
 
+
 @dataclass
 class Run:
     server: Server | None = None
@@ -346,8 +347,7 @@ def run(args: argparse.Namespace, tmp: Path, state: Run) -> dict:
     for i in range(args.workers):
         wid = f"load-{i:03d}"
         log = logs / f"{wid}.log"
-        p = spawn([str(venv_bin / "stirl-worker"), "--server", server.addr, "--worker-id", wid, "--max-envs", "1",
-                   "--log-level", "debug", "--exit-after-disconnect", "15"], log, pgid)
+        p = spawn([str(venv_bin / "stirl-worker"), "--server", server.addr, "--worker-id", wid, "--max-envs", "1", "--log-level", "debug", "--exit-after-disconnect", "15"], log, pgid)
         if pgid == 0:
             pgid = p.pid
         state.workers.append(p)
@@ -398,8 +398,7 @@ def run(args: argparse.Namespace, tmp: Path, state: Run) -> dict:
         time.sleep(0.5)
     split = "/".join(map(str, counts))
     if balanced_after is None:
-        print(f"warning: {args.settle_timeout:g} s after submitting, workers per job are {split} "
-              f"({sum(counts)} of {args.workers} collecting); measuring anyway", flush=True)
+        print(f"warning: {args.settle_timeout:g} s after submitting, workers per job are {split} ({sum(counts)} of {args.workers} collecting); measuring anyway", flush=True)
     else:
         print(f"jobs running, workers per job {split} after {balanced_after:.1f} s", flush=True)
     print(f"warm-up {args.warmup:g} s, then a {args.seconds:g} s window", flush=True)
@@ -448,11 +447,15 @@ def run(args: argparse.Namespace, tmp: Path, state: Run) -> dict:
         pts = sorted(set(job_samples[j]))
         (ms0, st0), (ms1, st1) = pts[0], pts[-1]
         dt = (ms1 - ms0) / 1000
-        per_job[j] = {"env_steps": st1 - st0, "seconds": dt, "steps_per_s": (st1 - st0) / dt if dt > 0 else 0.0,
-                      "workers_at_start": s0["jobs"][j].progress.workers, "workers_at_end": s1["jobs"][j].progress.workers}
+        per_job[j] = {
+            "env_steps": st1 - st0,
+            "seconds": dt,
+            "steps_per_s": (st1 - st0) / dt if dt > 0 else 0.0,
+            "workers_at_start": s0["jobs"][j].progress.workers,
+            "workers_at_end": s1["jobs"][j].progress.workers,
+        }
     total_rate = sum(v["steps_per_s"] for v in per_job.values())
-    prom = {j: (metric(s1["metrics"], f'stirl_env_steps_total{{job="{j}"}}') or 0) - (metric(s0["metrics"], f'stirl_env_steps_total{{job="{j}"}}') or 0)
-            for j in job_ids}
+    prom = {j: (metric(s1["metrics"], f'stirl_env_steps_total{{job="{j}"}}') or 0) - (metric(s0["metrics"], f'stirl_env_steps_total{{job="{j}"}}') or 0) for j in job_ids}
     prom_rate = sum(prom.values()) / wall
     rejected_srv = metric_sum(s1["metrics"], "stirl_batches_rejected_total") - metric_sum(s0["metrics"], "stirl_batches_rejected_total")
 
@@ -556,7 +559,7 @@ def check_alive(server: Server, workers: list[subprocess.Popen]) -> None:
 def machine_line() -> str:
     cpu = next((l.split(":", 1)[1].strip() for l in Path("/proc/cpuinfo").read_text().splitlines() if l.startswith("model name")), platform.processor())
     mem = status_mem_total()
-    return f"{os.cpu_count()} vCPU \"{cpu}\", {mem:.0f} GiB"
+    return f'{os.cpu_count()} vCPU "{cpu}", {mem:.0f} GiB'
 
 
 def status_mem_total() -> float:
@@ -576,22 +579,27 @@ def report(r: dict) -> None:
         ("setup", f"{r['workers']} workers (--max-envs 1), {r['jobs']} rl jobs on {r['env']}, batch_steps {r['batch_steps']}"),
         ("learner", r["learner"]),
         ("connect", f"all workers connected after {r['connect_seconds']} s; min connected in window {f_int(r['workers_connected_min'])}, alive at end {r['workers_alive_end']}"),
-        ("spread", (f"workers per job within 1 of each other {r['balanced_after_seconds']} s after submitting"
-                    if r["balanced_after_seconds"] is not None else
-                    f"NOT balanced {r['settle_timeout']:g} s after submitting: {r['workers_per_job_before_window']} workers per job")),
+        (
+            "spread",
+            (
+                f"workers per job within 1 of each other {r['balanced_after_seconds']} s after submitting"
+                if r["balanced_after_seconds"] is not None
+                else f"NOT balanced {r['settle_timeout']:g} s after submitting: {r['workers_per_job_before_window']} workers per job"
+            ),
+        ),
         ("window", f"{r['window_seconds']:.1f} s"),
         ("throughput", f"{t['steps_per_s']:,.0f} env steps/s accepted ({t['batches_per_s']:,.1f} batches/s); /metrics counter: {t['steps_per_s_prometheus']:,.0f}"),
     ]
     for j, v in t["per_job"].items():
-        rows.append((f"  job {j}", (f"{v['steps_per_s']:,.0f} steps/s (workers' logs {v['worker_log_steps_per_s']:,.0f}), "
-                                    f"workers {v['workers_at_start']} at start, {v['workers_at_end']} at end")))
+        rows.append((f"  job {j}", (f"{v['steps_per_s']:,.0f} steps/s (workers' logs {v['worker_log_steps_per_s']:,.0f}), workers {v['workers_at_start']} at start, {v['workers_at_end']} at end")))
     rows += [
         ("fairness, jobs", f"Jain {f['jobs_jain']:.3f}, min/max {f['jobs_min_max']:.3f}"),
-        ("fairness, workers", (f"Jain {f['workers_jain']:.3f}, min/max {f['workers_min_max']:.3f} "
-                               f"(steps/s min {ws['min']:.0f}, median {ws['median']:.0f}, max {ws['max']:.0f})")),
-        ("  within each job", ", ".join(f"{j}: Jain {v:.3f} over {f['workers_per_job_unmoved'][j]}" if v is not None else f"{j}: none"
-                                        for j, v in f["workers_jain_within_job"].items())
-                              + f" (workers that stayed on it; {f['workers_moved_in_window']} moved between jobs in the window)"),
+        ("fairness, workers", (f"Jain {f['workers_jain']:.3f}, min/max {f['workers_min_max']:.3f} (steps/s min {ws['min']:.0f}, median {ws['median']:.0f}, max {ws['max']:.0f})")),
+        (
+            "  within each job",
+            ", ".join(f"{j}: Jain {v:.3f} over {f['workers_per_job_unmoved'][j]}" if v is not None else f"{j}: none" for j, v in f["workers_jain_within_job"].items())
+            + f" (workers that stayed on it; {f['workers_moved_in_window']} moved between jobs in the window)",
+        ),
         ("  idle workers", f"{len(f['workers_idle'])}" + (f" ({', '.join(f['workers_idle'][:8])}{' ...' if len(f['workers_idle']) > 8 else ''})" if f["workers_idle"] else "")),
         ("  check", f"workers' logs: {f['worker_sent_sum_per_s']:,.0f} steps/s sent; {f['worker_rejected']} rejected, {f['worker_reconnects']} reconnects"),
         ("server CPU", f"{s['cpu_cores']:.2f} cores"),
@@ -622,8 +630,7 @@ def main() -> None:
     ap.add_argument("--batch-steps", type=int, default=200, help="rollout.batch_steps (default 200, the spec default)")
     ap.add_argument("--utd", type=float, default=0.0, help="turn learning on with this update_to_data (default: off)")
     ap.add_argument("--connect-timeout", type=float, default=300, help="seconds for all workers to connect (default 300)")
-    ap.add_argument("--settle-timeout", type=float, default=120,
-                    help="seconds to wait after submitting for the workers to spread evenly over the jobs (default 120)")
+    ap.add_argument("--settle-timeout", type=float, default=120, help="seconds to wait after submitting for the workers to spread evenly over the jobs (default 120)")
     ap.add_argument("--json", type=Path, help="also write the result as JSON here")
     ap.add_argument("--keep", action="store_true", help="keep the temp dir (server and worker logs)")
     args = ap.parse_args()

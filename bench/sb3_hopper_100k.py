@@ -22,10 +22,11 @@ import gymnasium as gym
 import numpy as np
 import stable_baselines3
 import torch
-from sb3_common import hopper_sac
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.evaluation import evaluate_policy
 from stable_baselines3.common.monitor import Monitor
+
+from sb3_common import hopper_sac
 
 EVERY_STEPS = 10_000
 EPISODES = 10

@@ -19,8 +19,9 @@ import time
 
 import stable_baselines3
 import torch
-from sb3_common import hopper_sac
 from stable_baselines3.common.callbacks import BaseCallback
+
+from sb3_common import hopper_sac
 
 LEARNING_STARTS = 1_000
 

@@ -19,9 +19,10 @@ import time
 
 import numpy as np
 import torch
-from sb3_common import hopper_sac
 from stable_baselines3 import SAC
 from stable_baselines3.common.logger import Logger
+
+from sb3_common import hopper_sac
 
 BATCH = 256
 TRANSITIONS = 10_000
@@ -68,8 +69,7 @@ def main() -> None:
     seconds = time.perf_counter() - start
 
     print(
-        f"sb3 updates_per_s={args.updates / seconds:.1f} updates={args.updates} "
-        f"seconds={seconds:.3f} threads={torch.get_num_threads()}",
+        f"sb3 updates_per_s={args.updates / seconds:.1f} updates={args.updates} seconds={seconds:.3f} threads={torch.get_num_threads()}",
         flush=True,
     )
 

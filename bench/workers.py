@@ -24,7 +24,6 @@ from pathlib import Path
 import grpc
 import gymnasium as gym
 import numpy as np
-
 from stirl.v1 import jobs_pb2, jobs_pb2_grpc
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -57,7 +56,8 @@ def through_workers(env_id: str, steps: int, n_workers: int) -> float:
         ready = Path(tmp) / "ready.json"
         server = subprocess.Popen(
             [binary("stirl-server"), "--listen", "127.0.0.1:0", "--metrics-listen", "off", "--data-dir", tmp, "--ready-file", str(ready)],
-            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.DEVNULL,
         )
         workers = []
         try:
@@ -66,15 +66,16 @@ def through_workers(env_id: str, steps: int, n_workers: int) -> float:
             addr = json.loads(ready.read_text())["grpc"]
             venv_bin = Path(sys.executable).parent
             workers = [
-                subprocess.Popen([str(venv_bin / "stirl-worker"), "--server", addr, "--worker-id", f"bench-{i}"],
-                                 stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-                for i in range(n_workers)
+                subprocess.Popen([str(venv_bin / "stirl-worker"), "--server", addr, "--worker-id", f"bench-{i}"], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL) for i in range(n_workers)
             ]
             stub = jobs_pb2_grpc.JobServiceStub(grpc.insecure_channel(addr))
             time.sleep(3)  # let the workers import MuJoCo and connect
             total = steps * n_workers
             spec = jobs_pb2.JobSpec(
-                kind="rl", env=env_id, seed=0, total_env_steps=total,
+                kind="rl",
+                env=env_id,
+                seed=0,
+                total_env_steps=total,
                 # Random exploration for the whole budget: no learner in the way.
                 sac=jobs_pb2.SacSpec(learning_starts=total - 1, hidden=[32]),
                 rollout=jobs_pb2.RolloutSpec(batch_steps=1000, envs_per_worker=1),

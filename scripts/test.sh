@@ -11,9 +11,11 @@ deploy/validate.sh  # compose, k8s and Dockerfile checks; also installs PyYAML f
 marker="not slow"
 if [ "${1:-}" = "--slow" ]; then marker="slow"; shift; fi
 
-echo "== lint (cargo fmt, ruff)"
+echo "== lint (cargo fmt, cargo clippy, ruff)"
 cargo fmt --all --check
+cargo clippy --workspace --all-targets --quiet -- -D warnings
 for pkg in worker-py client-py; do (cd "$pkg" && ruff check --quiet . && ruff format --check --quiet .); done
+ruff check --quiet tests bench && ruff format --check --quiet tests bench
 echo "== cargo test"
 cargo test --workspace --quiet
 echo "== worker-py (pytest)"

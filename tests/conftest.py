@@ -14,7 +14,6 @@ from pathlib import Path
 
 import grpc
 import pytest
-
 from stirl.v1 import jobs_pb2, jobs_pb2_grpc
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -49,12 +48,10 @@ def make_cert(folder: Path) -> tuple[Path, Path, Path]:
     ca, ca_key = folder / "ca.pem", folder / "ca-key.pem"
     cert, key, csr, ext = folder / "cert.pem", folder / "key.pem", folder / "server.csr", folder / "ext.cnf"
     run = lambda *args: subprocess.run(["openssl", *args], check=True, capture_output=True)  # noqa: E731
-    run("req", "-x509", "-newkey", "rsa:2048", "-nodes", "-days", "1", "-subj", "/CN=stirl test CA",
-        "-keyout", str(ca_key), "-out", str(ca))
+    run("req", "-x509", "-newkey", "rsa:2048", "-nodes", "-days", "1", "-subj", "/CN=stirl test CA", "-keyout", str(ca_key), "-out", str(ca))
     run("req", "-newkey", "rsa:2048", "-nodes", "-subj", "/CN=localhost", "-keyout", str(key), "-out", str(csr))
     ext.write_text("basicConstraints=CA:FALSE\nsubjectAltName=DNS:localhost,IP:127.0.0.1\n")
-    run("x509", "-req", "-in", str(csr), "-CA", str(ca), "-CAkey", str(ca_key), "-CAcreateserial", "-days", "1",
-        "-extfile", str(ext), "-out", str(cert))
+    run("x509", "-req", "-in", str(csr), "-CA", str(ca), "-CAkey", str(ca_key), "-CAcreateserial", "-days", "1", "-extfile", str(ext), "-out", str(cert))
     return ca, cert, key
 
 
@@ -81,12 +78,18 @@ class Server:
         self.proc = subprocess.Popen(
             [
                 str(BIN / "stirl-server"),
-                "--listen", listen,
-                "--metrics-listen", "127.0.0.1:0",
-                "--data-dir", str(self.data_dir),
-                "--lease-ms", str(self.lease_ms),
-                "--heartbeat-ms", "300",
-                "--ready-file", str(ready),
+                "--listen",
+                listen,
+                "--metrics-listen",
+                "127.0.0.1:0",
+                "--data-dir",
+                str(self.data_dir),
+                "--lease-ms",
+                str(self.lease_ms),
+                "--heartbeat-ms",
+                "300",
+                "--ready-file",
+                str(ready),
                 *(["--tls-cert", str(tls[1]), "--tls-key", str(tls[2])] if tls else []),
             ],
             stdout=self._log,

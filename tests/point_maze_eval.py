@@ -13,7 +13,6 @@ from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
-
 import stirl_worker  # noqa: F401  (registers the stirl/PointMaze* envs)
 from stirl_worker.policy import load_actor
 
@@ -54,5 +53,11 @@ def best_on_fresh_seeds(data_dir: Path, job_id: str, dataset_id: str) -> dict[st
     r_random = float(np.mean(json.loads((best / "resume.json").read_text())["random_returns"]))
     r_expert = json.loads((data_dir / "datasets" / f"{dataset_id}.json").read_text())["mean_return"]
     mean_return, success = deterministic_rollouts(best)
-    return {"checkpoint": best.name, "return": mean_return, "normalized_score": (mean_return - r_random) / (r_expert - r_random),
-            "success_rate": success, "random_return": r_random, "expert_return": r_expert}
+    return {
+        "checkpoint": best.name,
+        "return": mean_return,
+        "normalized_score": (mean_return - r_random) / (r_expert - r_random),
+        "success_rate": success,
+        "random_return": r_random,
+        "expert_return": r_expert,
+    }

@@ -10,7 +10,6 @@ import uuid
 from dataclasses import dataclass
 
 import grpc
-
 from stirl_worker.proto.stirl.v1 import worker_pb2
 
 SESSION = "/stirl.v1.WorkerService/Session"
@@ -56,8 +55,7 @@ class RawSession:
         self.status: tuple[grpc.StatusCode, str] | None = None
         self.quiet = threading.Event()
         if hello:
-            self.send(worker_pb2.WorkerMessage(hello=worker_pb2.Hello(
-                worker_id=worker_id, incarnation=self.incarnation, env_ids=[env.env_id], protocol_version=1, max_envs=1)))
+            self.send(worker_pb2.WorkerMessage(hello=worker_pb2.Hello(worker_id=worker_id, incarnation=self.incarnation, env_ids=[env.env_id], protocol_version=1, max_envs=1)))
         call = self.channel.stream_stream(SESSION, request_serializer=encode, response_deserializer=worker_pb2.ServerMessage.FromString)
         self.responses = call(iter(self.outbox.get, None), metadata=[("authorization", f"Bearer {server.worker_token}")])
         threading.Thread(target=self._read, daemon=True).start()
@@ -77,9 +75,11 @@ class RawSession:
 
     def _describe(self, task_id: str) -> worker_pb2.WorkerMessage:
         e = self.env
-        return worker_pb2.WorkerMessage(env_description=worker_pb2.EnvDescription(
-            task_id=task_id, env_id=e.env_id, obs_dim=e.obs_dim, act_dim=e.act_dim,
-            act_low=[-e.act_bound] * e.act_dim, act_high=[e.act_bound] * e.act_dim, max_episode_steps=e.max_episode_steps))
+        return worker_pb2.WorkerMessage(
+            env_description=worker_pb2.EnvDescription(
+                task_id=task_id, env_id=e.env_id, obs_dim=e.obs_dim, act_dim=e.act_dim, act_low=[-e.act_bound] * e.act_dim, act_high=[e.act_bound] * e.act_dim, max_episode_steps=e.max_episode_steps
+            )
+        )
 
     def _read(self) -> None:
         try:

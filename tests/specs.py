@@ -42,26 +42,18 @@ def edit_spec(
     text = Path(spec).read_text() if isinstance(spec, PathLike) else spec
     data = tomllib.loads(text)
     changes, add, remove = dict(changes or {}), dict(add or {}), list(remove)
-    twice = (
-        (changes.keys() & add.keys())
-        | (changes.keys() & set(remove))
-        | (add.keys() & set(remove))
-    )
+    twice = (changes.keys() & add.keys()) | (changes.keys() & set(remove)) | (add.keys() & set(remove))
     if twice:
         raise ValueError(f"keys edited more than one way: {sorted(twice)}")
     for key, value in changes.items():
         table, leaf = _parent(data, key, create=False)
         if leaf not in table:
-            raise SpecKeyError(
-                f"the spec has no key `{key}` to set (pass it in add= to add it)"
-            )
+            raise SpecKeyError(f"the spec has no key `{key}` to set (pass it in add= to add it)")
         table[leaf] = value
     for key, value in add.items():
         table, leaf = _parent(data, key, create=True)
         if leaf in table:
-            raise SpecKeyError(
-                f"the spec already has `{key}` (= {table[leaf]!r}); set it instead"
-            )
+            raise SpecKeyError(f"the spec already has `{key}` (= {table[leaf]!r}); set it instead")
         table[leaf] = value
     for key in remove:
         table, leaf = _parent(data, key, create=False)

@@ -10,11 +10,11 @@ import math
 import struct
 import tomllib
 
+from stirl.v1 import jobs_pb2
+
 from conftest import cli, connected_workers, wait_final, wait_for
 from specs import edit_spec
 from test_irl_pipeline import collect_dataset, irl_smoke_spec, submit
-
-from stirl.v1 import jobs_pb2
 
 PNG_SIZE = (1024, 640)
 # A PointMaze SAC job small enough for a smoke test (the expert example's settings
@@ -85,8 +85,7 @@ def test_sweep_compare_and_reward_report(server, start_worker, tmp_path):
     out = cli(server, "sweep", str(spec), "--set", "sac.lr=0.001,0.002", "--watch", timeout=300)
     assert out.returncode == 0, out.stdout + out.stderr
     submitted = [line.split() for line in out.stdout.splitlines() if line.startswith("j-")]
-    assert [(name, setting) for _, name, setting in submitted] == [
-        ("tiny-maze-lr=0.001", "sac.lr=0.001"), ("tiny-maze-lr=0.002", "sac.lr=0.002")]
+    assert [(name, setting) for _, name, setting in submitted] == [("tiny-maze-lr=0.001", "sac.lr=0.001"), ("tiny-maze-lr=0.002", "sac.lr=0.002")]
     ids = [row[0] for row in submitted]
     for (job_id, name, _), lr in zip(submitted, [0.001, 0.002]):
         target = tmp_path / f"{job_id}.toml"
@@ -131,8 +130,7 @@ def test_sweep_compare_and_reward_report(server, start_worker, tmp_path):
     assert out.returncode == 0, out.stdout + out.stderr
     best = (server.data_dir / "runs" / irl.id / "checkpoints" / "best.txt").read_text().strip()
     assert f"checkpoint {best} (st-irl" in out.stdout, out.stdout
-    rows = {" ".join(line.split()[:2]): line.split()[2:] for line in out.stdout.splitlines()
-            if line.startswith(("random policy", "final policy"))}
+    rows = {" ".join(line.split()[:2]): line.split()[2:] for line in out.stdout.splitlines() if line.startswith(("random policy", "final policy"))}
     assert set(rows) == {"random policy", "final policy"}, out.stdout
     assert job_count(server) == before + 2
     for label, (collect_job, dataset, n, pearson, spearman) in rows.items():

@@ -10,11 +10,11 @@ from pathlib import Path
 
 import grpc
 import pytest
-from conftest import BIN, EXAMPLES, Server, Worker, cli, connected_workers, make_cert, wait_for
-from specs import edit_spec
-
 from stirl.v1 import jobs_pb2
 from stirl_worker.proto.stirl.v1 import worker_pb2
+
+from conftest import BIN, EXAMPLES, Server, Worker, cli, connected_workers, make_cert, wait_for
+from specs import edit_spec
 
 REFLECTION = "/grpc.reflection.v1.ServerReflection/ServerReflectionInfo"
 
@@ -89,7 +89,9 @@ def test_the_cli_and_a_worker_with_a_wrong_token_get_a_clear_refusal(server, tmp
     worker = subprocess.run(
         [str(Path(sys.executable).parent / "stirl-worker"), "--server", server.addr],
         env={"PATH": "/usr/bin:/bin", "STIRL_WORKER_TOKEN": "wrong-token-0123456789"},
-        capture_output=True, text=True, timeout=60,
+        capture_output=True,
+        text=True,
+        timeout=60,
     )
     assert worker.returncode == 2, worker.stderr
     assert "server rejected the worker token (UNAUTHENTICATED)" in worker.stderr
@@ -99,7 +101,10 @@ def test_the_cli_and_a_worker_with_a_wrong_token_get_a_clear_refusal(server, tmp
 def test_a_public_address_needs_tokens(tmp_path):
     result = subprocess.run(
         [str(BIN / "stirl-server"), "--listen", "0.0.0.0:0", "--metrics-listen", "off", "--data-dir", str(tmp_path)],
-        capture_output=True, text=True, timeout=30, env={"PATH": "/usr/bin:/bin"},
+        capture_output=True,
+        text=True,
+        timeout=30,
+        env={"PATH": "/usr/bin:/bin"},
     )
     assert result.returncode != 0
     assert "--listen 0.0.0.0:0 is reachable from other machines: set STIRL_CLIENT_TOKEN and STIRL_WORKER_TOKEN" in result.stderr

@@ -7,11 +7,12 @@ import subprocess
 
 import grpc
 import numpy as np
+from stirl.v1 import jobs_pb2
+from stirl_worker.proto.stirl.v1 import worker_pb2
+
 from conftest import BIN, EXAMPLES, cli, connected_workers, get_job, wait_for
 from raw_session import INVERTED_PENDULUM, RawSession
 from specs import edit_spec
-from stirl.v1 import jobs_pb2
-from stirl_worker.proto.stirl.v1 import worker_pb2
 
 SPEC = EXAMPLES / "sac" / "inverted_pendulum.toml"
 
@@ -62,10 +63,22 @@ def rogue_batch(assign, seq: int, obs_dim: int, obs_fill: float = 0.0) -> worker
     """A 10-transition InvertedPendulum batch whose observations are all `obs_fill`."""
     n = 10
     obs = np.full((n, obs_dim), obs_fill, "<f4")
-    return worker_pb2.WorkerMessage(batch=worker_pb2.TransitionBatch(
-        task_id=assign.task_id, job_id=assign.job_id, policy_version=0, seq=seq, n=n, obs_dim=obs_dim, act_dim=1,
-        obs=obs.tobytes(), next_obs=obs.tobytes(), actions=np.zeros((n, 1), "<f4").tobytes(),
-        rewards=np.ones(n, "<f4").tobytes(), terminated=bytes(n)))
+    return worker_pb2.WorkerMessage(
+        batch=worker_pb2.TransitionBatch(
+            task_id=assign.task_id,
+            job_id=assign.job_id,
+            policy_version=0,
+            seq=seq,
+            n=n,
+            obs_dim=obs_dim,
+            act_dim=1,
+            obs=obs.tobytes(),
+            next_obs=obs.tobytes(),
+            actions=np.zeros((n, 1), "<f4").tobytes(),
+            rewards=np.ones(n, "<f4").tobytes(),
+            terminated=bytes(n),
+        )
+    )
 
 
 def test_bad_batches_are_refused_and_the_job_goes_on(server, start_worker, tmp_path):

@@ -21,12 +21,12 @@ import time
 import tomllib
 from collections import Counter
 
+from stirl.v1 import jobs_pb2
+
 from conftest import EXAMPLES, cli, connected_workers, get_job, read_jsonl, wait_final, wait_for
 from point_maze_eval import best_on_fresh_seeds, final_evaluation
 from specs import edit_spec
 from test_irl_pipeline import submit
-
-from stirl.v1 import jobs_pb2
 
 IRL_EXAMPLE = EXAMPLES / "irl" / "point_maze_st_irl.toml"
 DEMONSTRATION = EXAMPLES / "demo" / "point_maze_expert.npz"

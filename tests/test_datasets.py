@@ -4,6 +4,7 @@ through a real worker, and a refused file leaves nothing behind."""
 from __future__ import annotations
 
 import numpy as np
+
 from conftest import cli, connected_workers, wait_for
 
 
@@ -83,8 +84,5 @@ def test_a_compressed_npz_with_the_initial_state_is_aligned_with_its_actions(ser
     np.savez_compressed(mismatched, obs=obs, acts=np.zeros((2, 8, 2), np.float32))
     out = cli(server, "datasets", "import", str(mismatched), "--env", "stirl/PointMaze-v0")
     assert out.returncode == 1
-    assert (
-        "invalid dataset: dataset array `acts` has the wrong shape: 8 steps beside 11 states per episode of `obs`; "
-        "expected T steps beside T or T + 1 states"
-    ) in out.stderr, out.stderr
+    assert ("invalid dataset: dataset array `acts` has the wrong shape: 8 steps beside 11 states per episode of `obs`; expected T steps beside T or T + 1 states") in out.stderr, out.stderr
     assert sorted(p.name for p in (server.data_dir / "datasets").iterdir()) == before

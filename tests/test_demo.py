@@ -74,8 +74,7 @@ def test_demo_runs_imports_once_and_reruns_in_the_same_folder(tmp_path):
     # SIGINT during the transfer phase, once its jobs are submitted (the last
     # variant's ids are printed), cancels them and shuts down cleanly.
     env = {**os.environ, "PATH": f"{_venv_bin()}:{os.environ['PATH']}"}
-    proc = subprocess.Popen([str(BIN / "stirl"), "demo", *SMOKE, "--data-dir", str(data), "--output-dir", str(tmp_path / "out2")],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+    proc = subprocess.Popen([str(BIN / "stirl"), "demo", *SMOKE, "--data-dir", str(data), "--output-dir", str(tmp_path / "out2")], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
     seen = []
     for line in proc.stderr:
         seen.append(line)

@@ -22,10 +22,10 @@ from pathlib import Path
 
 import grpc
 import pytest
+from stirl.v1 import jobs_pb2, jobs_pb2_grpc
+
 from conftest import BIN, EXAMPLES, ROOT, Server, Worker, _venv_bin, cli, connected_workers, wait_final, wait_for
 from specs import edit_spec
-
-from stirl.v1 import jobs_pb2, jobs_pb2_grpc
 
 pytest.importorskip("yaml", reason="PyYAML comes with deploy/validate.sh's tools (scripts/test.sh runs it)")
 sys.path.insert(0, str(ROOT / "deploy"))

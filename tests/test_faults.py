@@ -23,6 +23,9 @@ from pathlib import Path
 import grpc
 import numpy as np
 import pytest
+from stirl.v1 import jobs_pb2
+from stirl_worker.proto.stirl.v1 import worker_pb2
+
 from conftest import FINAL, Server, Worker, cli, connected_workers, get_job, metric_value, read_jsonl, wait_final, wait_for
 from http2_frames import (
     ACK,
@@ -47,9 +50,6 @@ from http2_frames import (
     parse_frame_header,
 )
 from raw_session import POINT_MAZE, MiB, RawSession
-
-from stirl.v1 import jobs_pb2
-from stirl_worker.proto.stirl.v1 import worker_pb2
 
 # PointMaze is cheap to step; obs (x, y, vx, vy), 2 actions, 100-step episodes.
 ENV, OBS_DIM, ACT_DIM, EPISODE_STEPS = POINT_MAZE.env_id, POINT_MAZE.obs_dim, POINT_MAZE.act_dim, POINT_MAZE.max_episode_steps
@@ -176,10 +176,7 @@ def run_kill_job(server: Server, tmp_path: Path, kills_wanted: int, seed: int) -
         rng = random.Random(seed)
         while len(killed) < kills_wanted:
             job = get_job(server, job_id)
-            assert job.state not in FINAL, (
-                f"the job ended ({jobs_pb2.JobState.Name(job.state)} {job.reason!r}) after only {len(killed)} "
-                f"of {kills_wanted} kills; raise the budget"
-            )
+            assert job.state not in FINAL, f"the job ended ({jobs_pb2.JobState.Name(job.state)} {job.reason!r}) after only {len(killed)} of {kills_wanted} kills; raise the budget"
             time.sleep(rng.uniform(0.05, 0.6))  # the random interval between kills
             # Only processes that hold a collect task: each kill lands mid-collection.
             collecting = [current[wid] for wid in ids if current[wid].proc.poll() is None and "collect task" in current[wid].own_log()]
@@ -243,6 +240,7 @@ def test_many_random_worker_kills_during_a_long_sac_job(server, tmp_path):
 
 # --- workers that send garbage, oversized or wrong-shaped messages, or go silent --------------
 
+
 def varint(n: int) -> bytes:
     out = bytearray()
     while True:
@@ -257,9 +255,18 @@ def batch(assign: worker_pb2.Assign, seq: int, n: int = 10, seed: int = 0, **fie
     rng = np.random.default_rng(seed)
     obs = rng.uniform(0, 1, (n, OBS_DIM)).astype("<f4")
     values = dict(
-        task_id=assign.task_id, job_id=assign.job_id, policy_version=0, seq=seq, n=n, obs_dim=OBS_DIM, act_dim=ACT_DIM,
-        obs=obs.tobytes(), next_obs=obs.tobytes(), actions=rng.uniform(-1, 1, (n, ACT_DIM)).astype("<f4").tobytes(),
-        rewards=(-rng.uniform(0, 1, n)).astype("<f4").tobytes(), terminated=bytes(n),
+        task_id=assign.task_id,
+        job_id=assign.job_id,
+        policy_version=0,
+        seq=seq,
+        n=n,
+        obs_dim=OBS_DIM,
+        act_dim=ACT_DIM,
+        obs=obs.tobytes(),
+        next_obs=obs.tobytes(),
+        actions=rng.uniform(-1, 1, (n, ACT_DIM)).astype("<f4").tobytes(),
+        rewards=(-rng.uniform(0, 1, n)).astype("<f4").tobytes(),
+        terminated=bytes(n),
     )
     values.update(fields)
     return worker_pb2.TransitionBatch(**values)
@@ -288,7 +295,7 @@ def tcp_garbage(server: Server, payload: bytes, timeout: float = 10) -> bytes:
                 got += chunk
         except (ConnectionResetError, BrokenPipeError):
             pass
-        except socket.timeout:
+        except TimeoutError:
             raise AssertionError(f"the server kept a garbage connection open for {timeout} s") from None
     return got
 
@@ -350,8 +357,7 @@ def test_bad_sessions_get_errors_while_a_real_job_runs(tmp_path):
             (batch(a, 4, terminated=bytes(9)), "batch field `terminated` has 9 bytes, expected 10 for 10 transitions"),
             (batch(a, 5, n=0, obs=b"", next_obs=b"", actions=b"", rewards=b"", terminated=b""), "batch has no transitions"),
             (batch(a, 6, actions=np.full(20, 1.5, "<f4").tobytes()), "batch action 1.5 in transition 0 is outside the policy range [-1, 1]"),
-            (batch(a, 7, rewards=np.array([0, 0, 0, np.inf, 0, 0, 0, 0, 0, 0], "<f4").tobytes()),
-             "batch field `rewards` holds a non-finite value (NaN or inf) in transition 3"),
+            (batch(a, 7, rewards=np.array([0, 0, 0, np.inf, 0, 0, 0, 0, 0, 0], "<f4").tobytes()), "batch field `rewards` holds a non-finite value (NaN or inf) in transition 3"),
             (batch(a, 8, episode_returns=[1.0, 2.0], episode_lengths=[100]), "batch episode_lengths has 1 entries but episode_returns has 2"),
             (batch(a, 15), "batch seq 15 is not the expected 9 (duplicate or out of order)"),
         ]
@@ -473,8 +479,7 @@ def test_a_batch_over_the_4_mib_batch_limit_is_refused(rogue):
     # Real rows (45 bytes each on PointMaze), enough to pass the announced limit.
     rows = BATCH_LIMIT // 45 + 1000
     zeros = lambda k: np.zeros(k, "<f4").tobytes()  # noqa: E731
-    big = as_message(batch(a, 0, n=rows, obs=zeros(4 * rows), next_obs=zeros(4 * rows), actions=zeros(2 * rows),
-                           rewards=zeros(rows), terminated=bytes(rows)))
+    big = as_message(batch(a, 0, n=rows, obs=zeros(4 * rows), next_obs=zeros(4 * rows), actions=zeros(2 * rows), rewards=zeros(rows), terminated=bytes(rows)))
     assert BATCH_LIMIT < big.ByteSize() < GRPC_LIMIT
     reason, then = refused_in_order(server, session, a, big)
     assert reason.startswith("batch of ") and f"over the {BATCH_LIMIT}-byte limit the server announced" in reason, reason
@@ -518,7 +523,6 @@ def test_a_short_batch_does_not_push_the_job_past_its_budget(rogue):
         worker.stop()
 
 
-
 def test_an_eval_of_another_policy_version_is_refused_and_runs_again_on_the_one_asked_for(rogue):
     """An evaluation is logged at the env step its policy was taken at, so its result must
     be for that version. The rogue session answers its eval task for another version: the
@@ -545,8 +549,11 @@ def test_an_eval_of_another_policy_version_is_refused_and_runs_again_on_the_one_
     feed(2)  # 100 more updates: push_every (100) pushes a newer policy
     session.expect("policy", 60, lambda p: p.version > asked)
 
-    session.send(worker_pb2.WorkerMessage(eval_result=worker_pb2.EvalResult(
-        task_id=task.task_id, job_id=job_id, policy_version=asked + 1, returns=[-50.0] * task.episodes, lengths=[EPISODE_STEPS] * task.episodes)))
+    session.send(
+        worker_pb2.WorkerMessage(
+            eval_result=worker_pb2.EvalResult(task_id=task.task_id, job_id=job_id, policy_version=asked + 1, returns=[-50.0] * task.episodes, lengths=[EPISODE_STEPS] * task.episodes)
+        )
+    )
     reason = session.expect("rejected", 30).reason
     assert reason == f"eval result is for policy v{asked + 1}, the task asked for v{asked} (from worker rogue; the eval is re-queued)", reason
     resent = session.expect("policy", 30, lambda p: p.version == asked)
@@ -565,6 +572,7 @@ def test_an_eval_of_another_policy_version_is_refused_and_runs_again_on_the_one_
         assert server.log().count("eval result is for policy") == 1
     finally:
         worker.stop()
+
 
 # --- a client that never reads its WatchJob streams ------------------------------------------
 
@@ -591,13 +599,23 @@ class UnreadWatchClient:
                 self.sock.sendall(h2_frame(SETTINGS, ACK, 0))
                 break
         request = jobs_pb2.WatchJobRequest(id=job_id).SerializeToString()
-        block = hpack_indexed(METHOD_POST) + hpack_indexed(SCHEME_HTTP) + b"".join(hpack_literal(k, v) for k, v in [
-            (":path", "/stirl.v1.JobService/WatchJob"), (":authority", server.addr), ("content-type", "application/grpc"),
-            ("te", "trailers"), ("authorization", f"Bearer {server.client_token}")])
+        block = (
+            hpack_indexed(METHOD_POST)
+            + hpack_indexed(SCHEME_HTTP)
+            + b"".join(
+                hpack_literal(k, v)
+                for k, v in [
+                    (":path", "/stirl.v1.JobService/WatchJob"),
+                    (":authority", server.addr),
+                    ("content-type", "application/grpc"),
+                    ("te", "trailers"),
+                    ("authorization", f"Bearer {server.client_token}"),
+                ]
+            )
+        )
         self.ids = [1 + 2 * i for i in range(streams)]
         for sid in self.ids:
-            self.sock.sendall(h2_frame(HEADERS, END_HEADERS, sid, block)
-                              + h2_frame(DATA, END_STREAM, sid, grpc_message(request)))
+            self.sock.sendall(h2_frame(HEADERS, END_HEADERS, sid, block) + h2_frame(DATA, END_STREAM, sid, grpc_message(request)))
 
     def _frame(self) -> tuple[int, int, int, bytes]:
         while len(self.buffer) < FRAME_HEADER_BYTES or len(self.buffer) < FRAME_HEADER_BYTES + parse_frame_header(self.buffer)[0]:
@@ -613,8 +631,7 @@ class UnreadWatchClient:
     def drain(self, timeout: float) -> dict[int, list[jobs_pb2.JobEvent]]:
         """Opens the windows wide and reads until every stream has ended; the events of each."""
         grant = (1 << 31) - 1 - 65_535
-        self.sock.sendall(h2_frame(WINDOW_UPDATE, 0, 0, grant.to_bytes(4, "big"))
-                          + b"".join(h2_frame(WINDOW_UPDATE, 0, sid, grant.to_bytes(4, "big")) for sid in self.ids))
+        self.sock.sendall(h2_frame(WINDOW_UPDATE, 0, 0, grant.to_bytes(4, "big")) + b"".join(h2_frame(WINDOW_UPDATE, 0, sid, grant.to_bytes(4, "big")) for sid in self.ids))
         self.sock.settimeout(timeout)
         data = {sid: b"" for sid in self.ids}
         ended: set[int] = set()
@@ -673,8 +690,10 @@ def run_watch_job(server: Server, start_worker, budget: int, every: int) -> tupl
         assert job.progress.env_steps == budget
         assert server.alive()
         peak = max(samples)
-        print(f"\nserver VmRSS with {WATCHERS} unread WatchJob streams: baseline {baseline:.0f} MiB, peak {peak:.0f} MiB "
-              f"(+{peak - baseline:.0f}), at the end {samples[-1]:.0f} MiB; {len(samples)} samples over {took:.1f} s")
+        print(
+            f"\nserver VmRSS with {WATCHERS} unread WatchJob streams: baseline {baseline:.0f} MiB, peak {peak:.0f} MiB "
+            f"(+{peak - baseline:.0f}), at the end {samples[-1]:.0f} MiB; {len(samples)} samples over {took:.1f} s"
+        )
         assert peak < baseline + RSS_HEADROOM_MIB, f"VmRSS samples (MiB): {[round(s) for s in samples]}"
 
         # Read now, each unread stream gives what the server held for it, then the job's
@@ -686,8 +705,7 @@ def run_watch_job(server: Server, start_worker, budget: int, every: int) -> tupl
             assert evs and evs[-1].job.state == jobs_pb2.JOB_STATE_SUCCEEDED, f"watch stream {sid} ended on {evs[-1:]}"
         counts = [len(e) for e in events.values()]
         held = max(sum(ev.ByteSize() + 5 for ev in e) for e in events.values())
-        print(f"the stream read all along got {len(read)} events; the unread ones, read at the end, {min(counts)}..{max(counts)} "
-              f"(at most {held / 1024:.0f} KiB each)")
+        print(f"the stream read all along got {len(read)} events; the unread ones, read at the end, {min(counts)}..{max(counts)} (at most {held / 1024:.0f} KiB each)")
         return len(read), counts
     finally:
         stop.set()

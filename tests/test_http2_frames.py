@@ -4,6 +4,7 @@ by hand from RFC 9113 (HTTP/2) and RFC 7541 (HPACK), and the decoders against th
 from __future__ import annotations
 
 import pytest
+
 from http2_frames import (
     ACK,
     DATA,
@@ -26,22 +27,16 @@ from http2_frames import (
 
 def test_the_preface_is_the_one_in_rfc_9113():
     # RFC 9113 §3.4: 0x505249202a20485454502f322e300d0a0d0a534d0d0a0d0a
-    assert H2_PREFACE == bytes.fromhex(
-        "505249202a20485454502f322e300d0a0d0a534d0d0a0d0a"
-    )
+    assert H2_PREFACE == bytes.fromhex("505249202a20485454502f322e300d0a0d0a534d0d0a0d0a")
 
 
 def test_frame_headers_are_length_type_flags_and_stream_id():
     # An empty SETTINGS ack on stream 0: length 0, type 4, flags 0x1, stream 0.
     assert h2_frame(SETTINGS, ACK, 0) == bytes.fromhex("000000 04 01 00000000")
     # DATA, END_STREAM, stream 3, 2 bytes of payload.
-    assert h2_frame(DATA, END_STREAM, 3, b"hi") == (
-        bytes.fromhex("000002 00 01 00000003") + b"hi"
-    )
+    assert h2_frame(DATA, END_STREAM, 3, b"hi") == (bytes.fromhex("000002 00 01 00000003") + b"hi")
     # HEADERS with END_HEADERS on stream 1.
-    assert h2_frame(HEADERS, END_HEADERS, 1, b"\x83")[:9] == bytes.fromhex(
-        "000001 01 04 00000001"
-    )
+    assert h2_frame(HEADERS, END_HEADERS, 1, b"\x83")[:9] == bytes.fromhex("000001 01 04 00000001")
     # A 66 051-byte (0x010203) payload on the highest stream id, 2^31 - 1.
     frame = h2_frame(WINDOW_UPDATE, 0, 0x7FFFFFFF, bytes(0x010203))
     assert frame[:9] == bytes.fromhex("010203 08 00 7fffffff")
@@ -74,9 +69,7 @@ def test_frame_headers_parse_back_without_the_reserved_bit():
 def test_an_hpack_literal_without_indexing_with_a_new_name():
     # RFC 7541 C.2.1 encodes custom-key: custom-header with incremental indexing
     # (first byte 0x40); without indexing (§6.2.2) the first byte is 0x00 instead.
-    assert hpack_literal("custom-key", "custom-header") == bytes.fromhex(
-        "00 0a 637573746f6d2d6b6579 0d 637573746f6d2d686561646572"
-    )
+    assert hpack_literal("custom-key", "custom-header") == bytes.fromhex("00 0a 637573746f6d2d6b6579 0d 637573746f6d2d686561646572")
     assert hpack_literal("te", "trailers") == b"\x00\x02te\x08trailers"
 
 

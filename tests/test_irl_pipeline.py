@@ -12,10 +12,10 @@ from __future__ import annotations
 import json
 import math
 
+from stirl.v1 import jobs_pb2
+
 from conftest import EXAMPLES, cli, connected_workers, wait_final, wait_for
 from specs import edit_spec
-
-from stirl.v1 import jobs_pb2
 
 
 def submit(server, path) -> str:
@@ -98,9 +98,7 @@ def test_collect_then_every_irl_algorithm_runs(server, start_worker, tmp_path):
     # The replay-based baselines (§5), from their examples at a smoke budget.
     for algorithm in ("gail", "f_max_rkl"):
         spec = tmp_path / f"{algorithm}.toml"
-        spec.write_text(edit_spec(EXAMPLES / "irl" / f"point_maze_{algorithm}.toml",
-                                  {"dataset": dataset_id, "total_env_steps": 2500, "eval.every_steps": 1000},
-                                  add={"sac.learning_starts": 1000}))
+        spec.write_text(edit_spec(EXAMPLES / "irl" / f"point_maze_{algorithm}.toml", {"dataset": dataset_id, "total_env_steps": 2500, "eval.every_steps": 1000}, add={"sac.learning_starts": 1000}))
         job = wait_final(server, submit(server, spec), 300)
         assert job.state == jobs_pb2.JOB_STATE_SUCCEEDED, f"{algorithm}: {job.reason}"
         assert job.progress.env_steps == 2500
@@ -134,8 +132,7 @@ def check_transfer(server, tmp_path, reward_job: str, expert_job: str) -> None:
     """`stirl transfer` at a smoke budget (the transfer job, SAC on the true reward and
     the random reference, on the transfer example), then the refusals."""
     report = tmp_path / "transfer.json"
-    out = cli(server, "transfer", reward_job, "--envs", "stirl/PointMazeIV-v0,stirl/PointMazeI-v0", "--steps", "2000",
-              "--json", str(report), timeout=600)
+    out = cli(server, "transfer", reward_job, "--envs", "stirl/PointMazeIV-v0,stirl/PointMazeI-v0", "--steps", "2000", "--json", str(report), timeout=600)
     assert out.returncode == 0, out.stderr
     lines = out.stdout.splitlines()
     assert lines[0].split() == ["ENV", "TRANSFER", "TRUE-REWARD", "SAC", "RANDOM"], out.stdout
@@ -177,6 +174,7 @@ def check_transfer(server, tmp_path, reward_job: str, expert_job: str) -> None:
     out = cli(server, "transfer", reward_job, "--envs", "stirl/PointMazeII-v0,InvertedPendulum-v5", "--steps", "2000")
     lines = out.stderr.strip().splitlines()
     assert out.returncode == 1 and len(lines) == 1, out.stderr
-    assert lines[0] == (f"error: the reward `{reward_job}` was learned on stirl/PointMaze-v0 (PointMaze family) and does not apply to "
-                        "InvertedPendulum-v5 (InvertedPendulum family); nothing was submitted"), out.stderr
+    assert lines[0] == (
+        f"error: the reward `{reward_job}` was learned on stirl/PointMaze-v0 (PointMaze family) and does not apply to InvertedPendulum-v5 (InvertedPendulum family); nothing was submitted"
+    ), out.stderr
     assert len(server.jobs.ListJobs(jobs_pb2.ListJobsRequest()).jobs) == before, "a refused transfer left a job behind"

@@ -10,12 +10,12 @@ import json
 import math
 import re
 
+from stirl.v1 import jobs_pb2
+from stirl_worker.envs_custom.layouts import MAZE_VARIANTS
+
 from conftest import cli, connected_workers, wait_final, wait_for
 from test_analysis import TINY_SAC, png_size, tiny_irl_spec
 from test_irl_pipeline import collect_dataset, submit
-
-from stirl_worker.envs_custom.layouts import MAZE_VARIANTS
-from stirl.v1 import jobs_pb2
 
 MAZE_PNG = (1000, 840)
 

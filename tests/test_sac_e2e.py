@@ -6,10 +6,10 @@ from __future__ import annotations
 
 import json
 
+from stirl.v1 import jobs_pb2
+
 from conftest import EXAMPLES, cli, connected_workers, get_job, metric_value, read_jsonl, wait_final, wait_for
 from specs import edit_spec
-
-from stirl.v1 import jobs_pb2
 
 SPEC = EXAMPLES / "sac" / "inverted_pendulum.toml"
 # The example's budget; the acceptance bar is a deterministic eval return >= 900 (max 1000).
@@ -31,6 +31,7 @@ def test_sac_learns_inverted_pendulum_with_two_workers(server, start_worker):
         text = server.metrics()
         ups = metric_value(text, f'stirl_updates_per_second{{job="{job_id}"}}')
         return ups is not None and ups > 0 and text
+
     text = wait_for(learning, 120, "a positive updates/s on /metrics")
     assert metric_value(text, "stirl_workers_connected") == 2
 

@@ -7,6 +7,7 @@ import json
 import time
 
 import pytest
+
 from conftest import EXAMPLES, cli
 
 THRESHOLD = 1500.0

@@ -10,6 +10,7 @@ from datetime import date
 from pathlib import Path
 
 import pytest
+
 from specs import SpecKeyError, dumps, edit_spec
 
 EXAMPLES = Path(__file__).resolve().parent.parent / "examples"
@@ -21,9 +22,7 @@ def example(path: Path) -> dict:
 
 
 def test_setting_top_level_and_nested_keys_changes_only_those():
-    edited = tomllib.loads(
-        edit_spec(PENDULUM, {"sac.batch_size": 64, "seed": 2, "eval.episodes": 3})
-    )
+    edited = tomllib.loads(edit_spec(PENDULUM, {"sac.batch_size": 64, "seed": 2, "eval.episodes": 3}))
     want = copy.deepcopy(example(PENDULUM))
     want["sac"]["batch_size"], want["seed"], want["eval"]["episodes"] = 64, 2, 3
     assert edited == want
@@ -31,14 +30,10 @@ def test_setting_top_level_and_nested_keys_changes_only_those():
 
 def test_a_spec_given_as_text_is_edited_the_same_as_its_file():
     text = PENDULUM.read_text()
-    assert edit_spec(text, {"total_env_steps": 3000}) == edit_spec(
-        PENDULUM, {"total_env_steps": 3000}
-    )
+    assert edit_spec(text, {"total_env_steps": 3000}) == edit_spec(PENDULUM, {"total_env_steps": 3000})
 
 
-@pytest.mark.parametrize(
-    "key", ["sac.batchsize", "total_steps", "eval.every", "critic.clip"]
-)
+@pytest.mark.parametrize("key", ["sac.batchsize", "total_steps", "eval.every", "critic.clip"])
 def test_setting_a_key_the_spec_lacks_raises_naming_it(key):
     with pytest.raises(SpecKeyError, match=f"`{key}`") as raised:
         edit_spec(PENDULUM, {key: 1})
@@ -90,18 +85,14 @@ def test_placeholders_are_string_values_set_like_any_other_key():
     assert edited["collect"]["job"] == "j-0123"
 
 
-@pytest.mark.parametrize(
-    "path", sorted(EXAMPLES.rglob("*.toml")), ids=lambda p: str(p.relative_to(EXAMPLES))
-)
+@pytest.mark.parametrize("path", sorted(EXAMPLES.rglob("*.toml")), ids=lambda p: str(p.relative_to(EXAMPLES)))
 def test_every_example_round_trips_to_the_same_values(path):
     assert tomllib.loads(edit_spec(path)) == example(path)
 
 
 def test_the_text_written_has_top_level_keys_first_then_each_table():
     data = {"kind": "rl", "sac": {"hidden": [64, 64]}, "seed": 1, "eval": {}}
-    assert (
-        dumps(data) == 'kind = "rl"\nseed = 1\n\n[sac]\nhidden = [64, 64]\n\n[eval]\n'
-    )
+    assert dumps(data) == 'kind = "rl"\nseed = 1\n\n[sac]\nhidden = [64, 64]\n\n[eval]\n'
 
 
 def test_awkward_values_and_keys_round_trip():

@@ -22,6 +22,7 @@ from __future__ import annotations
 import json
 
 import pytest
+
 from conftest import study_report
 
 VARIANT = "stirl/PointMazeII-v0"

@@ -201,7 +201,7 @@ impl IrlTrainer {
             let cap = f64::try_from(tch::no_grad(|| self.reward.forward(&self.flat_expert()).mean(Kind::Float))).unwrap_or(0.0);
             let r = self.reward.forward(&self.background_states(&b, rng));
             background = Some(f64::try_from(r.mean(Kind::Float)).unwrap_or(f64::NAN));
-            loss = loss + background_penalty(&r, cap, b.weight * spread);
+            loss = background_penalty(&r, cap, b.weight * spread) + &loss;
         }
         self.reward_opt.minimize(&loss);
         (f64::try_from(&loss).unwrap_or(f64::NAN), background)
@@ -303,7 +303,7 @@ mod tests {
                 let mut loss = covariance_loss(&h, &reward.forward(&states));
                 if let Some(b) = &background {
                     let cap = f64::try_from(reward.forward(&expert_states).mean(Kind::Float).detach()).unwrap();
-                    loss = loss + background_penalty(&reward.forward(&draw_background(b, &mut rng)), cap, b.weight * per_state_spread(&h));
+                    loss = background_penalty(&reward.forward(&draw_background(b, &mut rng)), cap, b.weight * per_state_spread(&h)) + &loss;
                 }
                 opt.minimize(&loss);
             }
