@@ -123,6 +123,7 @@ impl IrlLoop {
 mod tests {
     use super::*;
     use crate::spec::{parse_toml, resolve};
+    use rand::SeedableRng;
 
     fn irl_loop() -> IrlLoop {
         let text = "kind = \"irl\"\nenv = \"stirl/PointMaze-v0\"\ndataset = \"d\"\nhorizon = 2\n[irl]\ndisc_iters = 2\ndisc_batch = 4\n";
@@ -160,6 +161,4 @@ mod tests {
         assert!(report.losses.reward.is_finite());
         assert_eq!(report.times.len(), 6);
     }
-
-    use rand::SeedableRng;
 }

@@ -511,9 +511,9 @@ impl<'a> Learner<'a> {
     /// Writes a checkpoint of the training state at the current step. With an
     /// evaluation, `policy.safetensors` is the evaluated policy (what "best" means).
     fn checkpoint(&mut self, eval: Option<(&EvalSummary, Arc<Vec<u8>>)>) -> Result<(), LearnError> {
-        let eval_return = eval.as_ref().map(|(s, _)| s.mean);
-        let summary = eval.as_ref().map(|(s, _)| (*s).clone());
-        let actor = match eval.map(|(_, w)| w) {
+        let (summary, weights) = eval.unzip();
+        let eval_return = summary.map(|s| s.mean);
+        let actor = match weights {
             Some(weights) => weights.as_ref().clone(),
             None => to_safetensors(&self.sac.actor_state(), None)?,
         };
@@ -558,7 +558,7 @@ impl<'a> Learner<'a> {
             });
         }
         let folder = checkpoint::folder_name(self.steps);
-        if let Some(s) = &summary {
+        if let Some(s) = summary {
             self.evals.record(s, &folder);
         }
         // Flushed first, so the rows `resume.json` counts are all on disk.
