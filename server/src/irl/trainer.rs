@@ -198,10 +198,12 @@ impl IrlTrainer {
         };
         let mut background = None;
         if let (Some(b), Some(spread)) = (self.settings.reward_background.clone(), spread) {
-            let cap = f64::try_from(tch::no_grad(|| self.reward.forward(&self.flat_expert()).mean(Kind::Float))).unwrap_or(0.0);
-            let r = self.reward.forward(&self.background_states(&b, rng));
+            let states = self.background_states(&b, rng);
+            let expert = self.flat_expert();
+            let caps = tch::no_grad(|| nearest_rewards(&self.reward.forward(&expert), &expert, &states, self.settings.reward_inputs.as_deref()));
+            let r = self.reward.forward(&states);
             background = Some(f64::try_from(r.mean(Kind::Float)).unwrap_or(f64::NAN));
-            loss = background_penalty(&r, cap, b.weight * spread) + &loss;
+            loss = background_penalty(&r, &caps, b.weight * spread) + &loss;
         }
         self.reward_opt.minimize(&loss);
         (f64::try_from(&loss).unwrap_or(f64::NAN), background)
@@ -243,12 +245,24 @@ fn draw_background(b: &Background, rng: &mut impl Rng) -> Tensor {
     Tensor::from_slice(&u).view([b.states as i64, d as i64])
 }
 
-/// `weight · mean max(0, r_θ(u) - cap)²` over the background states' rewards: an
-/// unvisited state may score no more than `cap`, the expert states' mean reward
-/// (docs/algorithms.md, "Background states"). Below the cap the net's own
-/// extrapolation stands, so the reward keeps its slope towards the expert's states.
-fn background_penalty(rewards: &Tensor, cap: f64, weight: f64) -> Tensor {
-    (rewards - cap).relu().square().mean(Kind::Float) * weight
+/// For each of the `[n, d]` background states, the reward of the expert state
+/// nearest to it (Euclidean, over the coordinates the reward reads): `expert_rewards`
+/// are the `[m]` rewards of the `[m, d]` expert states.
+fn nearest_rewards(expert_rewards: &Tensor, expert: &Tensor, background: &Tensor, inputs: Option<&[u32]>) -> Tensor {
+    let read = |t: &Tensor| match inputs {
+        Some(i) => t.index_select(1, &Tensor::from_slice(&i.iter().map(|&k| k as i64).collect::<Vec<_>>()).to_device(t.device())),
+        None => t.shallow_clone(),
+    };
+    let nearest = Tensor::cdist(&read(background), &read(expert), 2.0, None).argmin(1, false);
+    expert_rewards.index_select(0, &nearest)
+}
+
+/// `weight · mean max(0, r_θ(u) - cap(u))²` over the background states' rewards: an
+/// unvisited state may score no more than `cap(u)`, the reward of the expert state
+/// nearest to it (docs/algorithms.md, "Background states"). Below its cap the net's
+/// own extrapolation stands.
+fn background_penalty(rewards: &Tensor, caps: &Tensor, weight: f64) -> Tensor {
+    (rewards - caps).relu().square().mean(Kind::Float) * weight
 }
 
 /// The spread of `h` between trajectories, per state: `std_i(Σ_t h_it) / T`.
@@ -274,12 +288,26 @@ mod tests {
 
     #[test]
     fn background_penalty_and_spread_match_hand_values() {
-        // Cap 0.5: weight 2 · mean(0.5², 0, 2.5²) = 2 · 6.5/3 = 13/3; below the cap, nothing.
+        // Caps 0.5, 0, 1: weight 2 · mean(0.5², 0, 2²) = 2 · 4.25/3 = 17/6; below a cap, nothing.
         let r = Tensor::from_slice(&[1.0f32, -2.0, 3.0]);
-        assert!((f64::try_from(background_penalty(&r, 0.5, 2.0)).unwrap() - 13.0 / 3.0).abs() < 1e-5);
+        let caps = Tensor::from_slice(&[0.5f32, 0.0, 1.0]);
+        assert!((f64::try_from(background_penalty(&r, &caps, 2.0)).unwrap() - 17.0 / 6.0).abs() < 1e-5);
         // Trajectory sums 3 and 8: population std 2.5, over T = 2 states.
         let h = Tensor::from_slice(&[1.0f32, 2.0, 3.0, 5.0]).view([2, 2]);
         assert!((per_state_spread(&h) - 1.25).abs() < 1e-6);
+    }
+
+    /// Each background state takes the reward of its nearest expert state, measured
+    /// over the reward's inputs only: coordinate 1 is ignored with `inputs = [0]`.
+    #[test]
+    fn a_background_state_is_capped_by_its_nearest_expert_state() {
+        let expert = Tensor::from_slice(&[0.0f32, 0.0, 1.0, 9.0, 3.0, 0.0]).view([3, 2]);
+        let rewards = Tensor::from_slice(&[-5.0f32, 2.0, 7.0]);
+        let background = Tensor::from_slice(&[0.4f32, 9.0, 0.6, 0.0, 2.5, 0.0]).view([3, 2]);
+        let all = Vec::<f32>::try_from(nearest_rewards(&rewards, &expert, &background, None)).unwrap();
+        assert_eq!(all, vec![2.0, -5.0, 7.0]);
+        let x_only = Vec::<f32>::try_from(nearest_rewards(&rewards, &expert, &background, Some(&[0]))).unwrap();
+        assert_eq!(x_only, vec![-5.0, 2.0, 7.0]);
     }
 
     /// Expert states at s = +1 and agent states at s = -1 say nothing about s = ±3.
@@ -302,8 +330,9 @@ mod tests {
             for _ in 0..300 {
                 let mut loss = covariance_loss(&h, &reward.forward(&states));
                 if let Some(b) = &background {
-                    let cap = f64::try_from(reward.forward(&expert_states).mean(Kind::Float).detach()).unwrap();
-                    loss = background_penalty(&reward.forward(&draw_background(b, &mut rng)), cap, b.weight * per_state_spread(&h)) + &loss;
+                    let u = draw_background(b, &mut rng);
+                    let caps = nearest_rewards(&reward.forward(&expert_states).detach(), &expert_states, &u, None);
+                    loss = background_penalty(&reward.forward(&u), &caps, b.weight * per_state_spread(&h)) + &loss;
                 }
                 opt.minimize(&loss);
             }

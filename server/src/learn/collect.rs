@@ -98,12 +98,11 @@ pub fn run(host: &dyn LearnerHost, job: &JobLink, env: &EnvInfo, rx: &Receiver<L
     let id = format!("d-{}", &uuid::Uuid::new_v4().simple().to_string()[..10]);
     let (n, t, d, k) = (episodes.len(), horizon as usize, env.obs_dim as usize, env.act_dim as usize);
     let cat = |f: &dyn Fn(&EpisodeData) -> &[f32]| episodes.iter().flat_map(|e| f(e).iter().copied()).collect::<Vec<f32>>();
-    let shape_err = |e: ndarray::ShapeError| LearnError::Checkpoint(format!("the episodes do not form a dataset: {e}"));
     let data = Rollouts {
-        obs: Array3::from_shape_vec((n, t + 1, d), cat(&|e| &e.obs)).map_err(shape_err)?,
-        acts: Array3::from_shape_vec((n, t, k), cat(&|e| &e.actions)).map_err(shape_err)?,
-        rews: Array2::from_shape_vec((n, t), cat(&|e| &e.rewards)).map_err(shape_err)?,
-        terminated: Array2::from_shape_vec((n, t), episodes.iter().flat_map(|e| e.terminated.iter().copied()).collect()).map_err(shape_err)?,
+        obs: Array3::from_shape_vec((n, t + 1, d), cat(&|e| &e.obs))?,
+        acts: Array3::from_shape_vec((n, t, k), cat(&|e| &e.actions))?,
+        rews: Array2::from_shape_vec((n, t), cat(&|e| &e.rewards))?,
+        terminated: Array2::from_shape_vec((n, t), episodes.iter().flat_map(|e| e.terminated.iter().copied()).collect())?,
         lengths: Array1::from(episodes.iter().map(|e| e.length).collect::<Vec<_>>()),
     };
     let returns: Vec<f64> = episodes.iter().map(|e| e.episode_return).collect();

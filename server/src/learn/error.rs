@@ -22,6 +22,9 @@ pub enum LearnError {
     Checkpoint(String),
     #[error("{0}")]
     Weights(#[from] WeightsError),
+    /// A collect job's episodes came back with widths that do not fit its env.
+    #[error("the collected episodes do not form a dataset: {0}")]
+    Episodes(#[from] ndarray::ShapeError),
     /// The registry refused a write the learner asked the host for.
     #[error("{0}")]
     Host(String),

@@ -81,7 +81,7 @@ pub enum RewardSource {
 
 /// Background states for the reward loss (docs/algorithms.md, "Background
 /// states"): `states` draws per reward step, uniform in `[low, high]`, with the
-/// penalty `weight · mean max(0, r_θ(u) - c)²`, `c` the expert states' mean reward.
+/// penalty `weight · mean max(0, r_θ(u) - c(u))²`, `c(u)` the reward of the expert state nearest to `u`.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct Background {
     pub low: Vec<f32>,
