@@ -32,7 +32,7 @@ if ! "$VENV/bin/python" -c "import importlib.metadata as m; assert m.version('to
   fi
 fi
 
-if ! "$VENV/bin/python" -c "import stirl_worker, pytest, tensorboard" 2>/dev/null; then
+if ! "$VENV/bin/python" -c "import stirl_worker, pytest, tensorboard, grpc_reflection" 2>/dev/null; then
   echo "setup: installing the worker package and test tools"
   pip install -e "./worker-py[dev]" "tensorboard>=2.18"
 fi

@@ -17,6 +17,7 @@ from conftest import BIN, EXAMPLES, Server, Worker, cli, connected_workers, make
 from specs import edit_spec
 
 REFLECTION = "/grpc.reflection.v1.ServerReflection/ServerReflectionInfo"
+REFLECTION_V1ALPHA = "/grpc.reflection.v1alpha.ServerReflection/ServerReflectionInfo"
 
 
 def every_rpc():
@@ -27,6 +28,7 @@ def every_rpc():
         for m in desc.methods:
             yield f"/{desc.full_name}/{m.name}", m.client_streaming, m.server_streaming
     yield REFLECTION, True, True
+    yield REFLECTION_V1ALPHA, True, True
 
 
 def call(channel: grpc.Channel, path: str, client_streaming: bool, server_streaming: bool, token: str | None):
@@ -72,6 +74,7 @@ def test_every_rpc_refuses_a_missing_or_wrong_token_and_each_role_keeps_to_its_o
     # Health needs no token; the right tokens pass (reflection takes either).
     assert call(channel, "/grpc.health.v1.Health/Check", False, False, None) == grpc.StatusCode.OK
     assert call(channel, REFLECTION, True, True, server.worker_token) == grpc.StatusCode.OK
+    assert call(channel, REFLECTION_V1ALPHA, True, True, server.client_token) == grpc.StatusCode.OK
     assert call(channel, "/stirl.v1.JobService/ListJobs", False, False, server.client_token) == grpc.StatusCode.OK
 
     # Nothing the refused calls sent was acted on, and the server is fine.
@@ -79,6 +82,26 @@ def test_every_rpc_refuses_a_missing_or_wrong_token_and_each_role_keeps_to_its_o
     assert server.alive()
     for token in (server.client_token, server.worker_token):
         assert token not in server.log()
+
+
+def test_reflection_answers_v1alpha_clients_with_the_same_token_rule(server):
+    """grpcio-reflection's client (and older grpcurl and Postman) speak v1alpha."""
+    from grpc_reflection.v1alpha import reflection_pb2, reflection_pb2_grpc
+
+    stub = reflection_pb2_grpc.ServerReflectionStub(server.open_channel())
+    ask = lambda token: list(  # noqa: E731
+        stub.ServerReflectionInfo(
+            iter([reflection_pb2.ServerReflectionRequest(list_services="")]),
+            metadata=[("authorization", f"Bearer {token}")],
+            timeout=10,
+        )
+    )
+    (answer,) = ask(server.worker_token)
+    names = {s.name for s in answer.list_services_response.service}
+    assert {"stirl.v1.JobService", "stirl.v1.WorkerService", "grpc.health.v1.Health"} <= names, names
+    with pytest.raises(grpc.RpcError) as refused:
+        ask("not-the-token-0123456789")
+    assert refused.value.code() == grpc.StatusCode.UNAUTHENTICATED
 
 
 def test_the_cli_and_a_worker_with_a_wrong_token_get_a_clear_refusal(server, tmp_path):

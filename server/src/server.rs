@@ -181,10 +181,15 @@ pub async fn start(args: &ServerArgs) -> Result<RunningServer, StartError> {
     let (health, health_service) = tonic_health::server::health_reporter();
     health.set_serving::<JobServiceServer<JobApi>>().await;
     health.set_serving::<WorkerServiceServer<WorkerApi>>().await;
-    let reflection = tonic_reflection::server::Builder::configure()
-        .register_encoded_file_descriptor_set(stirl_proto::v1::FILE_DESCRIPTOR_SET)
-        .register_encoded_file_descriptor_set(tonic_health::pb::FILE_DESCRIPTOR_SET)
-        .build_v1()?;
+    // Both reflection versions: grpcurl and grpcui ask for v1, while Python's
+    // grpcio-reflection client, older grpcurl and Postman still ask for v1alpha.
+    let reflection_builder = || {
+        tonic_reflection::server::Builder::configure()
+            .register_encoded_file_descriptor_set(stirl_proto::v1::FILE_DESCRIPTOR_SET)
+            .register_encoded_file_descriptor_set(tonic_health::pb::FILE_DESCRIPTOR_SET)
+    };
+    let reflection = reflection_builder().build_v1()?;
+    let reflection_v1alpha = reflection_builder().build_v1alpha()?;
     let guard = |role, name| Guard::new(tokens.clone(), role, name);
     let jobs =
         JobServiceServer::new(JobApi { service: service.clone() }).max_decoding_message_size(MAX_MESSAGE_BYTES).max_encoding_message_size(MAX_MESSAGE_BYTES);
@@ -200,6 +205,7 @@ pub async fn start(args: &ServerArgs) -> Result<RunningServer, StartError> {
         builder
             .add_service(health_service)
             .add_service(InterceptedService::new(reflection, guard(Role::Any, "grpc.reflection")))
+            .add_service(InterceptedService::new(reflection_v1alpha, guard(Role::Any, "grpc.reflection")))
             .add_service(InterceptedService::new(jobs, guard(Role::Client, "stirl.v1.JobService")))
             .add_service(InterceptedService::new(workers, guard(Role::Worker, "stirl.v1.WorkerService")))
             .serve_with_incoming_shutdown(TcpListenerStream::new(listener), async move {
