@@ -1,7 +1,8 @@
 """The IRL pipeline through the real server and a real worker on stirl/PointMaze-v0:
 a SAC expert, a collect job writing a 1-trajectory dataset, then each IRL algorithm
-for a smoke budget (2 iterations), which must finish with finite metrics and a
-reward checkpoint; then a transfer job on PointMazeIV with the ST-IRL reward, the
+for a smoke budget (2 iterations, or 2 500 env steps for the replay-based ones), which
+must finish with finite metrics and a reward checkpoint (AIRL's, its g, drives a transfer
+job on PointMazeI); then a transfer job on PointMazeIV with the ST-IRL reward, the
 random-policy reference, and the refusals of rewards that do not fit. Also the IRL
 bad-input cases. Learning quality at a real budget is asserted elsewhere: ST-IRL's
 in CI by tests/test_crash_recovery.py, the transfer's by the slow checks
@@ -12,6 +13,8 @@ from __future__ import annotations
 import json
 import math
 
+import numpy as np
+from safetensors.numpy import load_file
 from stirl.v1 import jobs_pb2
 
 from conftest import EXAMPLES, cli, connected_workers, wait_final, wait_for
@@ -57,8 +60,6 @@ def test_collect_then_every_irl_algorithm_runs(server, start_worker, tmp_path):
     dataset_id = collect_dataset(server, tmp_path, expert.id)
     listed = cli(server, "datasets", "show", dataset_id)
     assert listed.returncode == 0 and "1 x 100 steps (obs 4, act 2)" in listed.stdout, listed.stdout + listed.stderr
-    import numpy as np
-
     data = np.load(server.data_dir / "datasets" / f"{dataset_id}.npz")
     assert data["obs"].shape == (1, 101, 4) and data["acts"].shape == (1, 100, 2) and data["lengths"].tolist() == [100]
 
@@ -90,13 +91,12 @@ def test_collect_then_every_irl_algorithm_runs(server, start_worker, tmp_path):
         # The example normalises observations: the statistics are the expert trajectory's.
         norm = manifest["reward"]["obs_norm"]
         assert np.allclose(norm["mean"], data["obs"][0, 1:].mean(0), atol=1e-5) and np.allclose(norm["std"], data["obs"][0, 1:].std(0), atol=1e-5), norm
-        from safetensors.numpy import load_file
-
         reward = load_file(str(run_dir / "checkpoints" / best / "reward.safetensors"))
         assert reward["fc1.weight"].shape == (64, 4) and reward["fc3.weight"].shape == (1, 64)
 
     # The replay-based baselines (§5), from their examples at a smoke budget.
-    for algorithm in ("gail", "f_max_rkl"):
+    adversarial_jobs = {}
+    for algorithm in ("gail", "f_max_rkl", "airl"):
         spec = tmp_path / f"{algorithm}.toml"
         spec.write_text(edit_spec(EXAMPLES / "irl" / f"point_maze_{algorithm}.toml", {"dataset": dataset_id, "total_env_steps": 2500, "eval.every_steps": 1000}, add={"sac.learning_starts": 1000}))
         job = wait_final(server, submit(server, spec), 300)
@@ -109,6 +109,21 @@ def test_collect_then_every_irl_algorithm_runs(server, start_worker, tmp_path):
         assert {"eval/return", "eval/normalized_score", "eval/success_rate"} <= {r["tag"] for r in rows}
         best = (run_dir / "checkpoints" / "best.txt").read_text().strip()
         assert (run_dir / "checkpoints" / best / "disc.safetensors").exists()
+        adversarial_jobs[algorithm] = job.id
+        # Only AIRL's discriminator holds a reward of §6: its g, with the statistics it read.
+        manifest = json.loads((run_dir / "checkpoints" / best / "manifest.json").read_text())
+        assert (manifest["reward"] is not None) == (algorithm == "airl"), (algorithm, manifest["reward"])
+        if algorithm == "airl":
+            assert manifest["reward"]["algorithm"] == "airl" and manifest["reward"]["bound"] == "clamp"
+            assert np.allclose(manifest["reward"]["obs_norm"]["mean"], data["obs"][0, 1:].mean(0), atol=1e-5)
+            assert load_file(str(run_dir / "checkpoints" / best / "reward.safetensors"))["fc1.weight"].shape == (64, 4)
+
+    # AIRL's g, frozen, drives a transfer job in a moved-wall variant.
+    text = edit_spec(EXAMPLES / "transfer" / "point_maze_iv.toml", {"reward.checkpoint": adversarial_jobs["airl"], "env": "stirl/PointMazeI-v0", "total_env_steps": 1500})
+    airl_transfer = tmp_path / "airl-transfer.toml"
+    airl_transfer.write_text(text)
+    job = wait_final(server, submit(server, airl_transfer), 300)
+    assert job.state == jobs_pb2.JOB_STATE_SUCCEEDED and job.progress.env_steps == 1500, job.reason
 
     check_transfer(server, tmp_path, irl_jobs["st-irl"], expert.id)
 
@@ -116,7 +131,7 @@ def test_collect_then_every_irl_algorithm_runs(server, start_worker, tmp_path):
     before = len(server.jobs.ListJobs(jobs_pb2.ListJobsRequest()).jobs)
     for edit, message in [
         ({"expert_trajs": 5}, f"expert_trajs: 5 is more than the 1 trajectories in dataset `{dataset_id}`"),
-        ({"algorithm": "dqn-irl"}, "algorithm: unknown algorithm `dqn-irl`; expected one of: st-irl, maxent-irl, f-irl, f-max-rkl, gail"),
+        ({"algorithm": "dqn-irl"}, "algorithm: unknown algorithm `dqn-irl`; expected one of: st-irl, maxent-irl, f-irl, f-max-rkl, gail, airl"),
         ({"critic.clip": 0.0}, "critic.clip: must be a positive number, got 0"),
         ({"dataset": "d-missing"}, "dataset: no dataset `d-missing`"),
     ]:

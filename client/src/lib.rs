@@ -25,20 +25,22 @@ use tonic::transport::{Certificate, Channel, ClientTlsConfig};
 
 pub type Client = JobServiceClient<InterceptedService<Channel, Bearer>>;
 
-/// Where the server is and how to authenticate to it (global CLI flags).
+/// Where the server is and how to authenticate to it: flags of `stirl` itself, given
+/// before the subcommand (`stirl --server HOST:PORT list`), so that `stirl server
+/// --help` lists only the server's own flags.
 #[derive(Debug, Clone, clap::Args)]
 pub struct Connection {
     /// Server address (`host:port` or a URL).
-    #[arg(long, global = true, env = "STIRL_SERVER", default_value = "127.0.0.1:50051")]
+    #[arg(long, env = "STIRL_SERVER", default_value = "127.0.0.1:50051")]
     pub server: String,
     /// The server's client token (prefer the environment variable: flags show up in `ps`).
-    #[arg(long, global = true, env = "STIRL_CLIENT_TOKEN", hide_env_values = true)]
+    #[arg(long, env = "STIRL_CLIENT_TOKEN", hide_env_values = true)]
     pub token: Option<Secret>,
     /// PEM CA certificate to verify the server's TLS certificate; switches to TLS.
-    #[arg(long, global = true, env = "STIRL_TLS_CA")]
+    #[arg(long, env = "STIRL_TLS_CA")]
     pub tls_ca: Option<PathBuf>,
     /// Name to verify in the server's certificate, when it differs from the address's host.
-    #[arg(long, global = true, env = "STIRL_TLS_SERVER_NAME")]
+    #[arg(long, env = "STIRL_TLS_SERVER_NAME")]
     pub tls_server_name: Option<String>,
 }
 

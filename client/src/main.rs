@@ -432,3 +432,22 @@ async fn run_embedded(spec_path: &std::path::Path, local: &LocalArgs, data_dir: 
     println!("  run folder   {}", data_dir.join("runs").join(&job.id).display());
     Ok(exit_code(&job))
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use clap::CommandFactory;
+
+    #[test]
+    fn the_connection_flags_belong_to_stirl_and_not_to_stirl_server() {
+        let mut cli = Cli::command();
+        let server_help = cli.find_subcommand_mut("server").expect("a server subcommand").render_long_help().to_string();
+        assert!(server_help.contains("--listen"), "{server_help}");
+        for client_flag in ["--server ", "--token", "--tls-ca", "--tls-server-name"] {
+            assert!(!server_help.contains(client_flag), "`stirl server --help` lists {client_flag}:\n{server_help}");
+        }
+        let parsed = Cli::try_parse_from(["stirl", "--server", "gpu-box:50051", "list"]).unwrap();
+        assert_eq!(parsed.conn.server, "gpu-box:50051");
+        assert!(matches!(parsed.command, Cmd::List));
+    }
+}

@@ -1,5 +1,5 @@
 //! Binary discriminators: f-IRL's (FKL/RKL/JS, docs/algorithms.md §4.3) and the
-//! replay-based ones of f-MAX-RKL and GAIL (§5). Expert label 1, agent label 0,
+//! replay-based ones of f-MAX-RKL, GAIL and AIRL (§5). Expert label 1, agent label 0,
 //! so at the optimum the logit is `ℓ(s) ≈ log ρE(s)/ρθ(s)`.
 
 use crate::spec::Divergence;
@@ -26,8 +26,8 @@ impl Divergence {
 /// Rewards of the replay-based adversarial baselines, from discriminator logits.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum AdversarialReward {
-    /// f-MAX-RKL: `r = ℓ(s)`.
-    FMaxRkl,
+    /// f-MAX-RKL, `r = ℓ(s)`, and AIRL, `r = f(s, s')`: the logit itself.
+    Logit,
     /// GAIL: `r = log D(s) = -softplus(-ℓ(s))`.
     Gail,
 }
@@ -35,7 +35,7 @@ pub enum AdversarialReward {
 impl AdversarialReward {
     pub fn reward(self, logits: &Tensor, scale: f64) -> Tensor {
         match self {
-            Self::FMaxRkl => logits * scale,
+            Self::Logit => logits * scale,
             Self::Gail => -(-logits).softplus() * scale,
         }
     }
@@ -70,7 +70,7 @@ mod tests {
         assert!((js[0] - 2f32.ln()).abs() < 1e-6);
         let gail = Vec::<f32>::try_from(AdversarialReward::Gail.reward(&l, 0.2)).unwrap();
         assert!((gail[0] + 0.2 * 2f32.ln()).abs() < 1e-6);
-        assert_eq!(Vec::<f32>::try_from(AdversarialReward::FMaxRkl.reward(&l, 2.0)).unwrap(), [0.0, 2.0]);
+        assert_eq!(Vec::<f32>::try_from(AdversarialReward::Logit.reward(&l, 2.0)).unwrap(), [0.0, 2.0]);
     }
 
     #[test]

@@ -3,6 +3,8 @@
 
 use crate::irl::nets::{RewardNet, RewardShape};
 use crate::irl::obs_norm::{maybe_apply, ObsNorm};
+use crate::nn::checkpoint_error::CheckpointError;
+use crate::spec::SpecError;
 use crate::store::checkpoint::{Manifest, RewardManifest};
 use std::path::{Path, PathBuf};
 use tch::{nn, Device, Tensor};
@@ -18,12 +20,12 @@ pub struct RewardCheckpoint {
 
 impl RewardCheckpoint {
     /// Reads the manifest of the checkpoint folder `dir` that `reference` named.
-    pub fn read(dir: PathBuf, reference: &str) -> Result<Self, String> {
+    pub fn read(dir: PathBuf, reference: &str) -> Result<Self, SpecError> {
         let manifest: Manifest = std::fs::read(dir.join("manifest.json"))
             .map_err(|e| e.to_string())
             .and_then(|b| serde_json::from_slice(&b).map_err(|e| e.to_string()))
-            .map_err(|e| format!("`{reference}`: unreadable manifest.json: {e}"))?;
-        let reward = manifest.reward.clone().ok_or_else(|| format!("`{reference}`: the checkpoint's manifest describes no learned reward"))?;
+            .map_err(|e| refuse(format!("`{reference}`: unreadable manifest.json: {e}")))?;
+        let reward = manifest.reward.clone().ok_or_else(|| refuse(format!("`{reference}`: the checkpoint's manifest describes no learned reward")))?;
         Ok(Self { dir, manifest, reward })
     }
 }
@@ -45,18 +47,26 @@ pub fn env_family(id: &str) -> &str {
     }
 }
 
+/// A problem of the spec's `reward.checkpoint`.
+pub fn refuse(problem: String) -> SpecError {
+    SpecError { field: "reward.checkpoint".into(), problem }
+}
+
 /// Refuses a reward that cannot apply to `env` with `obs_dim` observations.
-pub fn check_fits(ckpt: &RewardCheckpoint, reference: &str, env: &str, obs_dim: u32) -> Result<(), String> {
+pub fn check_fits(ckpt: &RewardCheckpoint, reference: &str, env: &str, obs_dim: u32) -> Result<(), SpecError> {
     let source = &ckpt.manifest.env;
     if ckpt.manifest.obs_dim != obs_dim {
-        return Err(format!("`{reference}` scores {}-wide observations (learned on `{source}`), but `{env}` observes {obs_dim}", ckpt.manifest.obs_dim));
+        return Err(refuse(format!(
+            "`{reference}` scores {}-wide observations (learned on `{source}`), but `{env}` observes {obs_dim}",
+            ckpt.manifest.obs_dim
+        )));
     }
     if env_family(source) != env_family(env) {
-        return Err(format!(
+        return Err(refuse(format!(
             "`{reference}` was learned on `{source}` ({} family); it does not apply to `{env}` ({} family)",
             env_family(source),
             env_family(env)
-        ));
+        )));
     }
     Ok(())
 }
@@ -70,19 +80,20 @@ pub struct FrozenReward {
 }
 
 impl FrozenReward {
-    pub fn load(ckpt: &RewardCheckpoint, device: Device) -> Result<Self, String> {
+    pub fn load(ckpt: &RewardCheckpoint, device: Device) -> Result<Self, CheckpointError> {
         let obs_dim = ckpt.manifest.obs_dim;
-        let norm = ObsNorm::for_reward(&ckpt.reward, obs_dim, device).map_err(|e| format!("{}: {e}", ckpt.dir.join("manifest.json").display()))?;
+        let manifest = ckpt.dir.join("manifest.json");
+        let norm = ObsNorm::for_reward(&ckpt.reward, obs_dim, device).map_err(|e| CheckpointError::file(&manifest, e))?;
         if let Some(bad) = ckpt.reward.inputs.iter().flatten().find(|&&k| k >= obs_dim) {
-            return Err(format!("{}: reward input {bad} is past the {obs_dim}-wide observation", ckpt.dir.join("manifest.json").display()));
+            return Err(CheckpointError::file(&manifest, format!("reward input {bad} is past the {obs_dim}-wide observation")));
         }
         Ok(Self { norm, ..Self::from_file(&ckpt.dir.join(REWARD_FILE), obs_dim as i64, &RewardShape::of(&ckpt.reward), device)? })
     }
 
-    fn from_file(path: &Path, obs_dim: i64, shape: &RewardShape, device: Device) -> Result<Self, String> {
+    fn from_file(path: &Path, obs_dim: i64, shape: &RewardShape, device: Device) -> Result<Self, CheckpointError> {
         let mut vs = nn::VarStore::new(device);
         let net = RewardNet::new(&vs.root(), obs_dim, shape);
-        vs.load(path).map_err(|e| format!("cannot load the reward {}: {e}", path.display()))?;
+        vs.load(path).map_err(|e| CheckpointError::file(path, format!("cannot load the reward: {e}")))?;
         vs.freeze();
         Ok(Self { _vs: vs, net, norm: None })
     }
@@ -170,7 +181,7 @@ mod tests {
 
         let mut narrow = ckpt;
         narrow.reward.obs_norm = Some(ObsNormStats { mean: vec![0.0], std: vec![1.0] });
-        let err = FrozenReward::load(&narrow, Device::Cpu).err().unwrap();
+        let err = FrozenReward::load(&narrow, Device::Cpu).err().unwrap().to_string();
         assert!(err.ends_with("manifest.json: obs_norm holds 1 means and 1 stds for 2-wide observations"), "{err}");
     }
 }

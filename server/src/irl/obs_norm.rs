@@ -7,6 +7,15 @@
 use crate::store::checkpoint::{ObsNormStats, RewardManifest};
 use tch::{Device, Kind, Tensor};
 
+/// Statistics that do not fit the observations they are to normalise.
+#[derive(Debug, thiserror::Error)]
+#[error("obs_norm holds {means} means and {stds} stds for {obs_dim}-wide observations")]
+pub struct ObsNormWidth {
+    pub means: usize,
+    pub stds: usize,
+    pub obs_dim: u32,
+}
+
 /// Floor on a coordinate's std: a coordinate the expert never moves would divide by zero.
 const MIN_STD: f64 = 1e-6;
 
@@ -23,16 +32,16 @@ impl ObsNorm {
     }
 
     /// Statistics read back from a checkpoint manifest, for `obs_dim`-wide observations.
-    pub fn from_stats(stats: &ObsNormStats, obs_dim: u32, device: Device) -> Result<Self, String> {
+    pub fn from_stats(stats: &ObsNormStats, obs_dim: u32, device: Device) -> Result<Self, ObsNormWidth> {
         if stats.mean.len() != obs_dim as usize || stats.std.len() != obs_dim as usize {
-            return Err(format!("obs_norm holds {} means and {} stds for {obs_dim}-wide observations", stats.mean.len(), stats.std.len()));
+            return Err(ObsNormWidth { means: stats.mean.len(), stds: stats.std.len(), obs_dim });
         }
         let tensor = |v: &[f32]| Tensor::from_slice(v).to_device(device);
         Ok(Self { mean: tensor(&stats.mean), std: tensor(&stats.std).clamp_min(MIN_STD) })
     }
 
     /// The normalisation a learned reward's manifest asks for, if any.
-    pub fn for_reward(reward: &RewardManifest, obs_dim: u32, device: Device) -> Result<Option<Self>, String> {
+    pub fn for_reward(reward: &RewardManifest, obs_dim: u32, device: Device) -> Result<Option<Self>, ObsNormWidth> {
         reward.obs_norm.as_ref().map(|s| Self::from_stats(s, obs_dim, device)).transpose()
     }
 
@@ -78,6 +87,6 @@ mod tests {
         assert!(norm.apply(&probe).allclose(&back.apply(&probe), 0.0, 0.0, false));
         assert!(maybe_apply(None, &probe).equal(&probe));
         let err = ObsNorm::from_stats(&norm.stats(), 3, Device::Cpu).err().unwrap();
-        assert_eq!(err, "obs_norm holds 2 means and 2 stds for 3-wide observations");
+        assert_eq!(err.to_string(), "obs_norm holds 2 means and 2 stds for 3-wide observations");
     }
 }

@@ -8,9 +8,10 @@ use super::nets::{ResNet, RewardNet, RewardShape, OUTPUT_CLAMP};
 use super::obs_norm::{maybe_apply, ObsNorm};
 use super::wasserstein::{clip_weights, critic_loss, gradient_penalty};
 use crate::metrics::timing::timed;
+use crate::nn::checkpoint_error::CheckpointError;
 use crate::nn::optim::{copy_named, OptimConfig, Optimizer, Rule};
 use crate::nn::random;
-use crate::spec::{Algorithm, Background, Constraint, IrlSettings, RewardSource};
+use crate::spec::{Algorithm, Background, Constraint, CriticOptimizer, IrlSettings, RewardSource};
 use crate::store::checkpoint::ObsNormStats;
 use rand::seq::index::sample;
 use rand::Rng;
@@ -53,14 +54,14 @@ pub struct IrlTrainer {
 
 fn critic_optimizer(s: &IrlSettings) -> OptimConfig {
     let c = &s.critic;
-    let base = match c.optimizer.as_str() {
-        "rmsprop" => OptimConfig::rmsprop(c.lr),
-        "sgd" => OptimConfig::sgd(c.lr),
+    let base = match c.optimizer {
+        CriticOptimizer::RmsProp => OptimConfig::rmsprop(c.lr),
+        CriticOptimizer::Sgd => OptimConfig::sgd(c.lr),
         // WGAN-GP's Adam uses betas (0, 0.9).
-        _ if s.algorithm == Algorithm::StIrl && s.constraint == Constraint::GradientPenalty => {
+        CriticOptimizer::Adam if s.algorithm == Algorithm::StIrl && s.constraint == Constraint::GradientPenalty => {
             OptimConfig { rule: Rule::Adam { beta1: 0.0, beta2: 0.9, eps: 1e-8 }, ..OptimConfig::adam(c.lr) }
         }
-        _ => OptimConfig::adam(c.lr),
+        CriticOptimizer::Adam => OptimConfig::adam(c.lr),
     };
     base.with_weight_decay(c.weight_decay)
 }
@@ -223,7 +224,7 @@ impl IrlTrainer {
     }
 
     /// Loads what `named_state` saved.
-    pub fn restore(&mut self, saved: &std::collections::HashMap<String, Tensor>) -> Result<(), String> {
+    pub fn restore(&mut self, saved: &std::collections::HashMap<String, Tensor>) -> Result<(), CheckpointError> {
         copy_named(self.reward_vs.variables(), saved, "reward")?;
         copy_named(self.critic_vs.variables(), saved, "critic")?;
         self.reward_opt.load_state(saved, "optim.reward")?;

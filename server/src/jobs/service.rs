@@ -3,9 +3,9 @@
 
 use super::runtime::JobRuntime;
 use super::workers::WorkerPool;
-use crate::irl::frozen::{RewardCheckpoint, REWARD_FILE};
+use crate::irl::frozen::{self, RewardCheckpoint, REWARD_FILE};
 use crate::learn::collect::{self, CollectEnd};
-use crate::learn::host::LearnerHost;
+use crate::learn::host::{HostError, LearnerHost};
 use crate::learn::learner::{self, Outcome};
 use crate::learn::link::{lock, EnvInfo, LearnerMsg};
 use crate::metrics::prometheus::ServerMetrics;
@@ -101,7 +101,7 @@ impl Service {
         let folder = (spec.kind != JobKind::Collect).then(|| crate::learn::resume::latest(&self.run_dir(&row.id))).flatten();
         let runtime = match folder {
             Some(folder) => {
-                let state = crate::learn::resume::read_state(&folder)?;
+                let state = crate::learn::resume::read_state(&folder).map_err(|e| e.to_string())?;
                 tracing::info!(job = %row.id, env_steps = state.steps, "resuming from {}", folder.display());
                 JobRuntime::resumed(row.id.clone(), spec, folder, &state)
             }
@@ -162,10 +162,9 @@ impl Service {
         let (obs_dim, act_dim) = target.map_or((1, 1), |t| (t.obs_dim, t.act_dim));
         spec::memory::check(&spec, obs_dim, act_dim, self.config.max_job_memory)?;
         if let Some(reference) = &spec.reward_checkpoint {
-            let refuse = |problem| SpecError { field: "reward.checkpoint".into(), problem };
-            let ckpt = self.reward_checkpoint(reference).map_err(refuse)?;
-            let obs_dim = target.map(|t| t.obs_dim).ok_or_else(|| refuse("the target env's observation width is unknown".into()))?;
-            crate::irl::frozen::check_fits(&ckpt, reference, &spec.env, obs_dim).map_err(refuse)?;
+            let ckpt = self.reward_checkpoint(reference)?;
+            let obs_dim = target.map(|t| t.obs_dim).ok_or_else(|| frozen::refuse("the target env's observation width is unknown".into()))?;
+            frozen::check_fits(&ckpt, reference, &spec.env, obs_dim)?;
         }
         if let Some((c, source)) = spec.collect.as_ref().and_then(|c| c.job.as_ref().map(|j| (c, j))) {
             self.registry.job(source)?.ok_or_else(|| SpecError { field: "collect.job".into(), problem: format!("no job `{source}`") })?;
@@ -456,25 +455,27 @@ impl Service {
 
     /// Finds `<job>` (its best checkpoint) or `<job>/<folder>`, holding a learned
     /// reward. Errors are problems of `reward.checkpoint`.
-    pub fn reward_checkpoint(&self, reference: &str) -> Result<RewardCheckpoint, String> {
+    pub fn reward_checkpoint(&self, reference: &str) -> Result<RewardCheckpoint, SpecError> {
         let (job, folder) = match reference.split_once('/') {
             Some((job, folder)) => (job, Some(folder)),
             None => (reference, None),
         };
-        let dir = self.checkpoint_dir(job, folder, REWARD_FILE).map_err(|e| match self.registry.job(job) {
-            Ok(None) => format!("no job `{job}`"),
-            _ => format!("`{reference}`: {e} (only irl jobs write learned rewards)"),
+        let dir = self.checkpoint_dir(job, folder, REWARD_FILE).map_err(|e| {
+            frozen::refuse(match self.registry.job(job) {
+                Ok(None) => format!("no job `{job}`"),
+                _ => format!("`{reference}`: {e} (only irl jobs write learned rewards)"),
+            })
         })?;
         RewardCheckpoint::read(dir, reference)
     }
 
-    pub fn register_artifact(&self, job_id: &str, name: &str, kind: &str) -> Result<(), ServiceError> {
+    pub fn register_artifact(&self, job_id: &str, name: &str, kind: &str) -> Result<(), HostError> {
         let size = std::fs::metadata(self.run_dir(job_id).join(name))?.len();
         self.registry.put_artifact(&ArtifactRow { job_id: job_id.into(), name: name.into(), kind: kind.into(), size_bytes: size })?;
         Ok(())
     }
 
-    pub fn forget_artifacts_under(&self, job_id: &str, folder: &str) -> Result<(), ServiceError> {
+    pub fn forget_artifacts_under(&self, job_id: &str, folder: &str) -> Result<(), HostError> {
         for a in self.registry.artifacts(job_id)? {
             if a.name.starts_with(folder) {
                 self.registry.remove_artifact(job_id, &a.name)?;
@@ -536,7 +537,7 @@ impl LearnerHost for Service {
         self.config.data_dir.join("datasets")
     }
 
-    fn reward_checkpoint(&self, reference: &str) -> Result<RewardCheckpoint, String> {
+    fn reward_checkpoint(&self, reference: &str) -> Result<RewardCheckpoint, SpecError> {
         Service::reward_checkpoint(self, reference)
     }
 
@@ -544,16 +545,16 @@ impl LearnerHost for Service {
         Service::checkpoint_dir(self, job, folder, file)
     }
 
-    fn register_artifact(&self, job: &str, name: &str, kind: &str) -> Result<(), String> {
-        Service::register_artifact(self, job, name, kind).map_err(|e| e.to_string())
+    fn register_artifact(&self, job: &str, name: &str, kind: &str) -> Result<(), HostError> {
+        Service::register_artifact(self, job, name, kind)
     }
 
-    fn forget_artifacts_under(&self, job: &str, folder: &str) -> Result<(), String> {
-        Service::forget_artifacts_under(self, job, folder).map_err(|e| e.to_string())
+    fn forget_artifacts_under(&self, job: &str, folder: &str) -> Result<(), HostError> {
+        Service::forget_artifacts_under(self, job, folder)
     }
 
-    fn register_dataset(&self, meta: &crate::store::dataset::DatasetMeta) -> Result<(), String> {
-        self.registry.put_dataset(meta).map_err(|e| e.to_string())
+    fn register_dataset(&self, meta: &crate::store::dataset::DatasetMeta) -> Result<(), HostError> {
+        Ok(self.registry.put_dataset(meta)?)
     }
 
     fn workers_on(&self, job: &str) -> u32 {

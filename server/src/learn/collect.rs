@@ -4,6 +4,7 @@
 use super::error::{spec_error, LearnError};
 use super::host::LearnerHost;
 use super::link::{EnvInfo, EpisodeData, JobLink, LearnerMsg, Policy, RolloutKind, RolloutRequest};
+use crate::nn::checkpoint_error::CheckpointError;
 use crate::spec::{CollectSettings, SpecError};
 use crate::store::checkpoint::Manifest;
 use crate::store::dataset::{self, DatasetMeta, Rollouts};
@@ -30,9 +31,9 @@ pub fn checkpoint_dir(host: &dyn LearnerHost, job: &str, checkpoint: Option<&str
 /// Pushes the source checkpoint's policy as version 1; returns the dataset's source line.
 fn push_checkpoint(host: &dyn LearnerHost, job: &JobLink, c: &CollectSettings, source: &str, env: &EnvInfo) -> Result<String, LearnError> {
     let dir = checkpoint_dir(host, source, c.checkpoint.as_deref())?;
-    let unreadable = |e: String| LearnError::Checkpoint(format!("{}: {e}", dir.join("manifest.json").display()));
-    let bytes = std::fs::read(dir.join("manifest.json")).map_err(|e| unreadable(e.to_string()))?;
-    let manifest: Manifest = serde_json::from_slice(&bytes).map_err(|e| unreadable(e.to_string()))?;
+    let manifest_path = dir.join("manifest.json");
+    let bytes = std::fs::read(&manifest_path).map_err(|e| CheckpointError::file(&manifest_path, e))?;
+    let manifest: Manifest = serde_json::from_slice(&bytes).map_err(|e| CheckpointError::file(&manifest_path, e))?;
     if (manifest.obs_dim, manifest.act_dim) != (env.obs_dim, env.act_dim) {
         return Err(spec_error(
             "collect.job",
@@ -42,8 +43,8 @@ fn push_checkpoint(host: &dyn LearnerHost, job: &JobLink, c: &CollectSettings, s
             ),
         ));
     }
-    let weights =
-        std::fs::read(dir.join("policy.safetensors")).map_err(|e| LearnError::Checkpoint(format!("{}: {e}", dir.join("policy.safetensors").display())))?;
+    let policy_path = dir.join("policy.safetensors");
+    let weights = std::fs::read(&policy_path).map_err(|e| CheckpointError::file(&policy_path, e))?;
     job.publish_policy(Policy { version: 1, weights: Arc::new(weights) });
     let folder = dir.file_name().and_then(|f| f.to_str()).unwrap_or_default();
     Ok(format!("job {source} checkpoint {folder} ({})", if c.deterministic { "deterministic" } else { "stochastic" }))
@@ -122,6 +123,6 @@ pub fn run(host: &dyn LearnerHost, job: &JobLink, env: &EnvInfo, rx: &Receiver<L
         success_rate: successes.map(|s| s.iter().filter(|&&x| x).count() as f64 / n as f64),
     };
     dataset::write(&host.datasets_dir(), &meta, &data).map_err(|e| LearnError::Dataset { id: id.clone(), problem: e.to_string() })?;
-    host.register_dataset(&meta).map_err(LearnError::Host)?;
+    host.register_dataset(&meta)?;
     Ok(CollectEnd::Dataset(id))
 }

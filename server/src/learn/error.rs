@@ -1,6 +1,8 @@
 //! Why a learner stops a job. The message becomes the failed job's reason, so each
 //! names what a user can act on: the spec field, the dataset, the file.
 
+use crate::learn::host::HostError;
+use crate::nn::checkpoint_error::CheckpointError;
 use crate::nn::weights::WeightsError;
 use crate::spec::SpecError;
 
@@ -19,7 +21,7 @@ pub enum LearnError {
     MetricFiles(std::io::Error),
     /// A checkpoint or resume file is unreadable or does not fit the job.
     #[error("{0}")]
-    Checkpoint(String),
+    Checkpoint(#[from] CheckpointError),
     #[error("{0}")]
     Weights(#[from] WeightsError),
     /// A collect job's episodes came back with widths that do not fit its env.
@@ -27,7 +29,7 @@ pub enum LearnError {
     Episodes(#[from] ndarray::ShapeError),
     /// The registry refused a write the learner asked the host for.
     #[error("{0}")]
-    Host(String),
+    Host(#[from] HostError),
     #[error("training diverged at update {update}: qf loss {qf}, actor loss {actor}")]
     Diverged { update: u64, qf: f64, actor: f64 },
     #[error("the server dropped the job")]

@@ -4,6 +4,7 @@
 //! and the [`LearnerHost`]. The IRL outer loop is [`super::irl_loop`], evaluation
 //! bookkeeping [`super::evals`].
 
+use super::checkpoint_writer::CheckpointFiles;
 use super::error::{spec_error, LearnError};
 use super::evals::{EvalOut, EvalSummary, Evaluations};
 use super::host::LearnerHost;
@@ -11,7 +12,7 @@ use super::irl_loop::{IrlLoop, Phase};
 use super::link::{DecodedBatch, EnvInfo, EpisodeData, EvalOutcome, JobLink, LearnerMsg, Policy, RolloutKind, RolloutRequest};
 use super::replay::{ReplayRing, Rows};
 use super::sac::{Losses, Sac, SacConfig};
-use crate::irl::adversarial::AdversarialTrainer;
+use crate::irl::adversarial::{AdversarialTrainer, Transitions};
 use crate::irl::frozen::{self, FrozenReward};
 use crate::irl::trainer::IrlTrainer;
 use crate::learn::resume::{self, ResumeState};
@@ -19,7 +20,7 @@ use crate::metrics::rate::RateMeter;
 use crate::metrics::run_log::RunLog;
 use crate::metrics::timing::timed;
 use crate::nn::random;
-use crate::nn::weights::{from_safetensors, to_safetensors};
+use crate::nn::weights::{read_safetensors, to_safetensors};
 use crate::spec::parse_device;
 use crate::store::checkpoint::{self, Manifest, RewardManifest};
 use rand::SeedableRng;
@@ -37,8 +38,6 @@ const LOSS_EVERY: u64 = 100;
 const PUBLISH_EVERY: Duration = Duration::from_millis(500);
 /// Published rates (env steps/s, updates/s) are averaged over this trailing window.
 const RATE_WINDOW: Duration = Duration::from_secs(5);
-/// Keep this many checkpoints besides the best one.
-const KEEP_CHECKPOINTS: usize = 3;
 
 /// How a learner ended, short of failing.
 #[derive(Debug)]
@@ -107,7 +106,7 @@ impl<'a> Learner<'a> {
         };
         let capacity = spec.sac.buffer_size.min(spec.total_env_steps + spec.rollout.batch_steps as u64) as usize;
         let resume = match &job.resume_from {
-            Some(folder) => Some((folder.clone(), resume::read_state(folder).map_err(LearnError::Checkpoint)?)),
+            Some(folder) => Some((folder.clone(), resume::read_state(folder)?)),
             None => None,
         };
         let keep_rows = resume.as_ref().map(|(_, s)| s.metrics_rows);
@@ -117,8 +116,8 @@ impl<'a> Learner<'a> {
         // initial weights come from libtorch's process-wide generator, seeded here.
         let reward_checkpoint = match &spec.reward_checkpoint {
             Some(reference) => {
-                let ckpt = host.reward_checkpoint(reference).map_err(|e| spec_error("reward.checkpoint", e))?;
-                frozen::check_fits(&ckpt, reference, &spec.env, env.obs_dim).map_err(|e| spec_error("reward.checkpoint", e))?;
+                let ckpt = host.reward_checkpoint(reference)?;
+                frozen::check_fits(&ckpt, reference, &spec.env, env.obs_dim)?;
                 Some(ckpt)
             }
             None => None,
@@ -128,7 +127,9 @@ impl<'a> Learner<'a> {
         let (sac, irl, adversarial, frozen) = random::with_torch_seed(spec.seed, || {
             let sac = Sac::new(config, env.obs_dim as i64, env.act_dim as i64, device);
             let (irl, adversarial) = match (&spec.irl, expert) {
-                (Some(settings), Some(expert)) if settings.algorithm.is_adversarial() => (None, Some(AdversarialTrainer::new(settings, &expert, device))),
+                (Some(settings), Some(expert)) if settings.algorithm.is_adversarial() => {
+                    (None, Some(AdversarialTrainer::new(settings, &expert, spec.sac.gamma, device)))
+                }
                 (Some(settings), Some(expert)) => {
                     let trainer = IrlTrainer::new(settings.clone(), expert, device);
                     (Some(IrlLoop::new(trainer, settings.agent_trajs_per_iter, spec.horizon, env.obs_dim)), None)
@@ -138,7 +139,7 @@ impl<'a> Learner<'a> {
             let frozen = reward_checkpoint.map(|ckpt| FrozenReward::load(&ckpt, device)).transpose();
             (sac, irl, adversarial, frozen)
         });
-        let frozen_reward = frozen.map_err(LearnError::Checkpoint)?;
+        let frozen_reward = frozen?;
         let mut learner = Self {
             host,
             job,
@@ -174,20 +175,17 @@ impl<'a> Learner<'a> {
 
     /// Picks the job up where `folder` left it (see `resume`).
     fn restore(&mut self, folder: &std::path::Path, state: ResumeState) -> Result<(), LearnError> {
-        let read = |file: &str| -> Result<std::collections::HashMap<String, Tensor>, LearnError> {
-            let bytes = std::fs::read(folder.join(file)).map_err(|e| LearnError::Checkpoint(format!("{}: {e}", folder.join(file).display())))?;
-            from_safetensors(&bytes).map_err(|e| LearnError::Checkpoint(format!("{}: {e}", folder.join(file).display())))
-        };
-        self.sac.restore(&read("sac.safetensors")?).map_err(LearnError::Checkpoint)?;
+        let read = |file: &str| read_safetensors(&folder.join(file));
+        self.sac.restore(&read("sac.safetensors")?)?;
         if let Some(irl) = self.irl.as_mut() {
-            irl.trainer.restore(&read("irl.safetensors")?).map_err(LearnError::Checkpoint)?;
+            irl.trainer.restore(&read("irl.safetensors")?)?;
             irl.iteration = state.irl_iteration;
         }
         if let Some(adversarial) = self.adversarial.as_mut() {
-            adversarial.restore(&read("disc.safetensors")?).map_err(LearnError::Checkpoint)?;
+            adversarial.restore(&read("disc.safetensors")?)?;
         }
         self.random_returns = state.random_returns.clone();
-        let rows = resume::restore_replay(folder, &mut self.ring).map_err(LearnError::Checkpoint)?;
+        let rows = resume::restore_replay(folder, &mut self.ring)?;
         self.steps = state.steps;
         self.updates = state.updates;
         self.version = state.policy_version;
@@ -304,10 +302,11 @@ impl<'a> Learner<'a> {
         // action was taken in (f-IRL's `prev_obs` convention); the env's reward is unused.
         let rewards = match (&self.irl, &mut self.adversarial, &self.frozen_reward) {
             (Some(irl), _, _) => irl.trainer.relabel(&batch.obs),
-            // §5: one discriminator step on the batch's states, then SAC on its reward.
+            // §5: one discriminator step on the batch, then SAC on its reward.
             (None, Some(disc), _) => {
-                self.last_disc_loss = disc.step(&batch.obs, &mut self.rng);
-                disc.reward(&batch.obs)
+                let transitions = Transitions { obs: &batch.obs, next_obs: &batch.next_obs, terminated: &batch.terminated };
+                self.last_disc_loss = disc.step(&transitions, &mut self.rng);
+                disc.reward(&transitions)
             }
             (None, None, Some(reward)) => reward.score(&batch.obs),
             (None, None, None) => batch.rewards.shallow_clone(),
@@ -517,8 +516,7 @@ impl<'a> Learner<'a> {
             Some(weights) => weights.as_ref().clone(),
             None => to_safetensors(&self.sac.actor_state(), None)?,
         };
-        let full = to_safetensors(&self.sac.named_state(), None)?;
-        let manifest = Manifest {
+        let mut ckpt = CheckpointFiles::new(Manifest {
             job_id: self.job.id.clone(),
             env: self.job.spec.env.clone(),
             obs_dim: self.env.obs_dim,
@@ -530,60 +528,48 @@ impl<'a> Learner<'a> {
             alpha: self.sac.alpha(),
             eval_return,
             reward: None,
-            files: vec![
-                ("policy.safetensors".into(), "actor state_dict (fc*, mu, log_std); at an evaluation, the evaluated actor".into()),
-                ("sac.safetensors".into(), "actor, qf, qf_target, log_alpha and Adam moments".into()),
-            ],
+            files: vec![],
+        });
+        ckpt.add("policy.safetensors", actor, "actor state_dict (fc*, mu, log_std); at an evaluation, the evaluated actor");
+        ckpt.add("sac.safetensors", to_safetensors(&self.sac.named_state(), None)?, "actor, qf, qf_target, log_alpha and Adam moments");
+        // The learned reward, when the job has one of §6: r_θ, or AIRL's g.
+        let learned = match (&self.irl, &self.adversarial) {
+            (Some(irl), _) => Some((irl.trainer.reward_state(), irl.iteration, irl.trainer.obs_norm())),
+            (None, Some(disc)) => disc.reward_state().map(|state| (state, 0, disc.obs_norm())),
+            (None, None) => None,
         };
-        let mut files = vec![("policy.safetensors".to_string(), actor), ("sac.safetensors".to_string(), full)];
-        let mut manifest = manifest;
         if let Some(disc) = &self.adversarial {
-            files.push(("disc.safetensors".into(), to_safetensors(&disc.named_state(), None)?));
-            manifest.files.push(("disc.safetensors".into(), "the f-MAX-RKL / GAIL discriminator and its Adam moments".into()));
+            ckpt.add("disc.safetensors", to_safetensors(&disc.named_state(), None)?, "the f-MAX-RKL / GAIL / AIRL discriminator and its Adam moments");
         }
-        if let Some(irl) = &self.irl {
-            files.push(("reward.safetensors".into(), to_safetensors(&irl.trainer.reward_state(), None)?));
-            files.push(("irl.safetensors".into(), to_safetensors(&irl.trainer.named_state(), None)?));
-            manifest.files.push(("reward.safetensors".into(), "learned reward r_θ state_dict (fc1, fc2, fc3), bounded to ±10 as `reward.bound` says".into()));
-            manifest.files.push(("irl.safetensors".into(), "reward, critic and their optimiser moments".into()));
-            manifest.reward = self.job.spec.irl.as_ref().map(|s| RewardManifest {
-                algorithm: crate::spec::algorithm_name(s.algorithm).to_string(),
+        if let (Some(s), Some((state, iteration, obs_norm))) = (self.job.spec.irl.as_ref(), learned) {
+            ckpt.add(
+                frozen::REWARD_FILE,
+                to_safetensors(&state, None)?,
+                "learned reward r_θ state_dict (fc1, fc2, fc3), bounded to ±10 as `reward.bound` says",
+            );
+            ckpt.manifest_mut().reward = Some(RewardManifest {
+                algorithm: s.algorithm.name().to_string(),
                 hidden: s.reward_hidden,
                 dataset: s.dataset.clone(),
                 expert_trajs: s.expert_trajs,
-                iteration: irl.iteration,
+                iteration,
                 bound: s.reward_bound,
                 inputs: s.reward_inputs.clone(),
-                obs_norm: irl.trainer.obs_norm(),
+                obs_norm,
             });
         }
-        let folder = checkpoint::folder_name(self.steps);
+        if let Some(irl) = &self.irl {
+            ckpt.add("irl.safetensors", to_safetensors(&irl.trainer.named_state(), None)?, "reward, critic and their optimiser moments");
+        }
         if let Some(s) = summary {
-            self.evals.record(s, &folder);
+            self.evals.record(s, &checkpoint::folder_name(self.steps));
         }
         // Flushed first, so the rows `resume.json` counts are all on disk.
         self.log.flush()?;
-        files.extend(resume::files(&self.resume_state(), &self.ring).map_err(LearnError::Checkpoint)?);
-        manifest.files.push((resume::STATE_FILE.into(), "counters and bookkeeping to resume the job".into()));
-        manifest.files.push((resume::REPLAY_FILE.into(), format!("the newest replay rows (up to {}) to resume the job", resume::REPLAY_ROWS)));
-        let dir = self.host.run_dir(&self.job.id).join("checkpoints");
-        checkpoint::write(&dir, &manifest, &files)?;
-        for file in files.iter().map(|(f, _)| f.as_str()).chain(["manifest.json"]) {
-            let kind = match file {
-                "manifest.json" => "manifest",
-                "reward.safetensors" => "reward",
-                _ => "checkpoint",
-            };
-            self.host.register_artifact(&self.job.id, &format!("checkpoints/{folder}/{file}"), kind).map_err(LearnError::Host)?;
-        }
-        let best = self.evals.best_folder();
-        for gone in checkpoint::prune(&dir, KEEP_CHECKPOINTS, best)? {
-            self.host.forget_artifacts_under(&self.job.id, &format!("checkpoints/{gone}/")).map_err(LearnError::Host)?;
-        }
-        if let Some(best) = self.evals.best_folder() {
-            crate::store::atomic::write_atomic(&dir.join("best.txt"), best.as_bytes())?;
-        }
-        Ok(())
+        let [(state_name, state), (replay_name, replay)] = resume::files(&self.resume_state(), &self.ring)?;
+        ckpt.add(&state_name, state, "counters and bookkeeping to resume the job");
+        ckpt.add(&replay_name, replay, format!("the newest replay rows (up to {}) to resume the job", resume::REPLAY_ROWS));
+        ckpt.write(self.host, &self.job.id, &self.host.run_dir(&self.job.id).join("checkpoints"), self.evals.best_folder())
     }
 
     fn publish(&mut self) -> std::io::Result<()> {
@@ -638,63 +624,9 @@ fn expert_states(dir: &std::path::Path, settings: &crate::spec::IrlSettings, env
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::irl::frozen::RewardCheckpoint;
-    use crate::spec::{parse_toml, resolve, SpecError};
-    use crate::store::dataset::DatasetMeta;
-    use std::path::PathBuf;
+    use crate::learn::test_host::TestHost;
+    use crate::spec::{parse_toml, resolve};
     use std::sync::mpsc::{channel, Sender};
-    use std::sync::Mutex;
-    use stirl_proto::v1::MetricPoint;
-
-    /// A host with a run folder in a temp dir that records what the learner asks of it.
-    struct TestHost {
-        dir: tempfile::TempDir,
-        artifacts: Mutex<Vec<String>>,
-        published: Mutex<Vec<Progress>>,
-    }
-
-    impl TestHost {
-        fn new() -> Self {
-            Self { dir: tempfile::tempdir().unwrap(), artifacts: Mutex::default(), published: Mutex::default() }
-        }
-    }
-
-    impl LearnerHost for TestHost {
-        /// Made on first use, as the service makes it at submit.
-        fn run_dir(&self, job: &str) -> PathBuf {
-            let dir = self.dir.path().join("runs").join(job);
-            std::fs::create_dir_all(&dir).unwrap();
-            dir
-        }
-        fn datasets_dir(&self) -> PathBuf {
-            self.dir.path().join("datasets")
-        }
-        fn reward_checkpoint(&self, reference: &str) -> Result<RewardCheckpoint, String> {
-            Err(format!("no job `{reference}`"))
-        }
-        fn checkpoint_dir(&self, job: &str, _: Option<&str>, _: &str) -> Result<PathBuf, SpecError> {
-            Err(SpecError { field: "job".into(), problem: format!("no job `{job}`") })
-        }
-        fn register_artifact(&self, _: &str, name: &str, _: &str) -> Result<(), String> {
-            self.artifacts.lock().unwrap().push(name.to_string());
-            Ok(())
-        }
-        fn forget_artifacts_under(&self, _: &str, folder: &str) -> Result<(), String> {
-            self.artifacts.lock().unwrap().retain(|a| !a.starts_with(folder));
-            Ok(())
-        }
-        fn register_dataset(&self, _: &DatasetMeta) -> Result<(), String> {
-            Ok(())
-        }
-        fn workers_on(&self, _: &str) -> u32 {
-            1
-        }
-        fn wake(&self) {}
-        fn publish(&self, _: &str, progress: Progress, _: Vec<MetricPoint>, _: Option<f64>) {
-            self.published.lock().unwrap().push(progress);
-        }
-        fn record_throughput(&self, _: &str, _: u64, _: u64, _: f64) {}
-    }
 
     const ENV: EnvInfo = EnvInfo { obs_dim: 2, act_dim: 1, max_episode_steps: 10 };
 
@@ -788,9 +720,9 @@ mod tests {
     /// logs the same losses, to the bit, as when it runs alone.
     #[test]
     fn a_job_beside_another_learns_exactly_as_alone() {
-        let alone = std::sync::Arc::new(TestHost::new());
+        let alone = std::sync::Arc::new(TestHost::default());
         run_to_end(alone.clone(), std::sync::Arc::new(link_with("j-a", 3)));
-        let beside = std::sync::Arc::new(TestHost::new());
+        let beside = std::sync::Arc::new(TestHost::default());
         let other = {
             let host = beside.clone();
             std::thread::spawn(move || run_to_end(host, std::sync::Arc::new(link_with("j-b", 9))))
@@ -817,7 +749,7 @@ mod tests {
     /// final one ending the job, with the checkpoints registered as artifacts.
     #[test]
     fn an_rl_job_trains_evaluates_and_succeeds() {
-        let (host, link) = (std::sync::Arc::new(TestHost::new()), std::sync::Arc::new(link()));
+        let (host, link) = (std::sync::Arc::new(TestHost::default()), std::sync::Arc::new(link()));
         let (tx, learner) = run_on_thread(&host, &link);
         feed(&tx, &link, 4);
         // Evaluations at steps 200 and 300 (none at 100: no update yet), then the final one at 400.
@@ -840,7 +772,7 @@ mod tests {
     /// each at the step of its own policy.
     #[test]
     fn evaluations_back_out_of_order_are_logged_in_step_order() {
-        let (host, link) = (std::sync::Arc::new(TestHost::new()), std::sync::Arc::new(link()));
+        let (host, link) = (std::sync::Arc::new(TestHost::default()), std::sync::Arc::new(link()));
         let (tx, learner) = run_on_thread(&host, &link);
         feed(&tx, &link, 4);
         let asked = rollouts(&link, 3);
@@ -857,7 +789,7 @@ mod tests {
 
     #[test]
     fn cancel_ends_the_job_as_cancelled() {
-        let (host, link) = (std::sync::Arc::new(TestHost::new()), std::sync::Arc::new(link()));
+        let (host, link) = (std::sync::Arc::new(TestHost::default()), std::sync::Arc::new(link()));
         let (tx, learner) = run_on_thread(&host, &link);
         tx.send(batch(150, 0)).unwrap();
         tx.send(LearnerMsg::Cancel).unwrap();
@@ -868,7 +800,7 @@ mod tests {
     /// Shutdown checkpoints the job where it is, so the next server start resumes it.
     #[test]
     fn shutdown_checkpoints_and_reports_the_step() {
-        let (host, link) = (std::sync::Arc::new(TestHost::new()), std::sync::Arc::new(link()));
+        let (host, link) = (std::sync::Arc::new(TestHost::default()), std::sync::Arc::new(link()));
         let (tx, learner) = run_on_thread(&host, &link);
         tx.send(batch(150, 0)).unwrap();
         tx.send(LearnerMsg::Shutdown).unwrap();
@@ -882,7 +814,7 @@ mod tests {
         let text = "kind = \"rl\"\nenv = \"stirl/PointMazeI-v0\"\n[reward]\ncheckpoint = \"j-gone\"\n";
         let link = JobLink::new("j-test".into(), resolve(&parse_toml(text).unwrap(), None).unwrap(), None);
         let (_tx, rx) = channel();
-        let err = run(&TestHost::new(), &link, &EnvInfo { obs_dim: 4, act_dim: 2, max_episode_steps: 100 }, &rx).err().unwrap();
+        let err = run(&TestHost::default(), &link, &EnvInfo { obs_dim: 4, act_dim: 2, max_episode_steps: 100 }, &rx).err().unwrap();
         assert_eq!(err.to_string(), "reward.checkpoint: no job `j-gone`");
     }
 }

@@ -5,6 +5,7 @@
 //! through [`host`] (docs/architecture.md).
 
 pub mod actor;
+pub mod checkpoint_writer;
 pub mod collect;
 pub mod error;
 pub mod evals;
@@ -17,4 +18,6 @@ pub mod rate_limiter;
 pub mod replay;
 pub mod resume;
 pub mod sac;
+#[cfg(test)]
+pub mod test_host;
 pub mod twin_q;

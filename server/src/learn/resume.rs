@@ -5,7 +5,8 @@
 //! renamed into place whole, so a folder with `resume.json` is always complete.
 
 use crate::learn::replay::{ReplayRing, Rows};
-use crate::nn::weights::{from_safetensors, to_safetensors};
+use crate::nn::checkpoint_error::CheckpointError;
+use crate::nn::weights::{read_safetensors, to_safetensors, WeightsError};
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 use tch::Tensor;
@@ -46,35 +47,35 @@ pub fn latest(run_dir: &Path) -> Option<PathBuf> {
     folders.pop()
 }
 
-pub fn read_state(folder: &Path) -> Result<ResumeState, String> {
-    let bytes = std::fs::read(folder.join(STATE_FILE)).map_err(|e| format!("{}: {e}", folder.join(STATE_FILE).display()))?;
-    serde_json::from_slice(&bytes).map_err(|e| format!("{}: {e}", folder.join(STATE_FILE).display()))
+pub fn read_state(folder: &Path) -> Result<ResumeState, CheckpointError> {
+    let path = folder.join(STATE_FILE);
+    let bytes = std::fs::read(&path).map_err(|e| CheckpointError::file(&path, e))?;
+    serde_json::from_slice(&bytes).map_err(|e| CheckpointError::file(&path, e))
 }
 
-/// The files to add to a checkpoint folder.
-pub fn files(state: &ResumeState, ring: &ReplayRing) -> Result<Vec<(String, Vec<u8>)>, String> {
+/// The two files to add to a checkpoint folder: `STATE_FILE` and `REPLAY_FILE`.
+pub fn files(state: &ResumeState, ring: &ReplayRing) -> Result<[(String, Vec<u8>); 2], WeightsError> {
     let rows = ring.newest(REPLAY_ROWS);
     let tensors = [("obs", rows.obs), ("actions", rows.actions), ("rewards", rows.rewards), ("next_obs", rows.next_obs), ("terminated", rows.terminated)];
     let named: Vec<(String, Tensor)> = tensors.into_iter().map(|(n, t)| (n.to_string(), t)).collect();
-    Ok(vec![
-        (STATE_FILE.to_string(), serde_json::to_vec_pretty(state).map_err(|e| e.to_string())?),
-        (REPLAY_FILE.to_string(), to_safetensors(&named, None).map_err(|e| e.to_string())?),
+    Ok([
+        (STATE_FILE.to_string(), serde_json::to_vec_pretty(state).expect("a ResumeState serialises: plain numbers and strings")),
+        (REPLAY_FILE.to_string(), to_safetensors(&named, None)?),
     ])
 }
 
 /// Pushes the saved replay rows back into an empty ring.
-pub fn restore_replay(folder: &Path, ring: &mut ReplayRing) -> Result<usize, String> {
+pub fn restore_replay(folder: &Path, ring: &mut ReplayRing) -> Result<usize, CheckpointError> {
     let path = folder.join(REPLAY_FILE);
-    let bytes = std::fs::read(&path).map_err(|e| format!("{}: {e}", path.display()))?;
-    let saved = from_safetensors(&bytes).map_err(|e| format!("{}: {e}", path.display()))?;
-    let column = |name: &str| -> Result<Vec<f32>, String> {
-        let t = saved.get(name).ok_or_else(|| format!("{} lacks `{name}`", path.display()))?;
-        Vec::<f32>::try_from(t.flatten(0, -1)).map_err(|e| e.to_string())
+    let saved = read_safetensors(&path)?;
+    let column = |name: &str| -> Result<Vec<f32>, CheckpointError> {
+        let t = saved.get(name).ok_or_else(|| CheckpointError::file(&path, format!("lacks `{name}`")))?;
+        Vec::<f32>::try_from(t.flatten(0, -1)).map_err(|e| CheckpointError::file(&path, format!("`{name}`: {e}")))
     };
     let (obs, actions, rewards, next_obs, terminated) = (column("obs")?, column("actions")?, column("rewards")?, column("next_obs")?, column("terminated")?);
     let n = rewards.len();
     if obs.len() != n * ring.obs_dim() || actions.len() != n * ring.act_dim() || next_obs.len() != obs.len() || terminated.len() != n {
-        return Err(format!("{}: the saved rows do not match the env's widths", path.display()));
+        return Err(CheckpointError::file(&path, "the saved rows do not match the env's widths"));
     }
     ring.push(&Rows { obs: &obs, actions: &actions, rewards: &rewards, next_obs: &next_obs, terminated: &terminated });
     Ok(n)
@@ -122,6 +123,7 @@ mod tests {
         assert_eq!(Vec::<f32>::try_from(rows.obs.flatten(0, -1)).unwrap(), [2.0, -2.0, 3.0, -3.0, 4.0, -4.0, 5.0, -5.0]);
 
         let mut narrow = ReplayRing::new(10, 3, 1);
-        assert!(restore_replay(&folder, &mut narrow).unwrap_err().contains("widths"));
+        let err = restore_replay(&folder, &mut narrow).unwrap_err().to_string();
+        assert_eq!(err, format!("{}: the saved rows do not match the env's widths", folder.join(REPLAY_FILE).display()));
     }
 }

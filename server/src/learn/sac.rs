@@ -11,6 +11,7 @@ use super::actor::Actor;
 use super::polyak::polyak_update;
 use super::replay::Sample;
 use super::twin_q::TwinQ;
+use crate::nn::checkpoint_error::CheckpointError;
 use crate::nn::optim::{copy_named, OptimConfig, Optimizer};
 use crate::nn::random;
 use std::collections::HashMap;
@@ -156,7 +157,7 @@ impl Sac {
     }
 
     /// Loads what `named_state` saved: networks, targets, α and optimiser state.
-    pub fn restore(&mut self, saved: &HashMap<String, Tensor>) -> Result<(), String> {
+    pub fn restore(&mut self, saved: &HashMap<String, Tensor>) -> Result<(), CheckpointError> {
         for (prefix, vs) in [("actor", &self.actor_vs), ("qf", &self.critic_vs), ("qf_target", &self.target_vs)] {
             copy_named(vs.variables(), saved, prefix)?;
         }

@@ -1,6 +1,7 @@
 //! Network building blocks every learner shares: PyTorch's layer initialisation,
-//! the optimisers, and state dicts to and from safetensors.
+//! the optimisers, state dicts to and from safetensors, and why one cannot be loaded.
 
+pub mod checkpoint_error;
 pub mod init;
 pub mod optim;
 pub mod random;

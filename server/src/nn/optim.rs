@@ -4,6 +4,7 @@
 //! Written out rather than taken from `tch::nn::Optimizer` so that their state
 //! can be checkpointed by name next to the weights.
 
+use super::checkpoint_error::CheckpointError;
 use std::collections::{BTreeMap, HashMap};
 use tch::{nn::VarStore, Tensor};
 
@@ -60,13 +61,13 @@ struct Slot {
 
 /// Copies `saved[prefix.name]` into each named tensor in place (they share storage
 /// with the live variables), checking that every one is there with its shape.
-pub fn copy_named(targets: impl IntoIterator<Item = (String, Tensor)>, saved: &HashMap<String, Tensor>, prefix: &str) -> Result<(), String> {
+pub fn copy_named(targets: impl IntoIterator<Item = (String, Tensor)>, saved: &HashMap<String, Tensor>, prefix: &str) -> Result<(), CheckpointError> {
     tch::no_grad(|| {
         for (name, mut t) in targets {
             let key = if prefix.is_empty() { name } else { format!("{prefix}.{name}") };
-            let src = saved.get(&key).ok_or_else(|| format!("checkpoint lacks `{key}`"))?;
+            let src = saved.get(&key).ok_or_else(|| CheckpointError::Missing(key.clone()))?;
             if src.size() != t.size() {
-                return Err(format!("checkpoint `{key}` has shape {:?}, expected {:?}", src.size(), t.size()));
+                return Err(CheckpointError::Shape { key, got: src.size(), want: t.size() });
             }
             t.copy_(&src.to_device(t.device()).to_kind(t.kind()));
         }
@@ -155,15 +156,16 @@ impl Optimizer {
     }
 
     /// Loads what `state` saved under `prefix.` (moments in place, and the step count).
-    pub fn load_state(&mut self, saved: &HashMap<String, Tensor>, prefix: &str) -> Result<(), String> {
+    pub fn load_state(&mut self, saved: &HashMap<String, Tensor>, prefix: &str) -> Result<(), CheckpointError> {
         let moments: Vec<(String, Tensor)> = self
             .slots
             .iter()
             .flat_map(|(name, s)| [(format!("{name}.exp_avg"), s.exp_avg.shallow_clone()), (format!("{name}.exp_avg_sq"), s.exp_avg_sq.shallow_clone())])
             .collect();
         copy_named(moments, saved, prefix)?;
-        let step = saved.get(&format!("{prefix}.step")).ok_or_else(|| format!("checkpoint lacks `{prefix}.step`"))?;
-        self.steps = i64::try_from(step).map_err(|e| e.to_string())? as u64;
+        let key = format!("{prefix}.step");
+        let step = saved.get(&key).ok_or_else(|| CheckpointError::Missing(key.clone()))?;
+        self.steps = i64::try_from(step).map_err(|source| CheckpointError::Tensor { key, source })? as u64;
         Ok(())
     }
 

@@ -4,6 +4,7 @@
 //! updates to workers, checkpoints on disk. Any of them loads in PyTorch with
 //! `safetensors.torch.load_file`.
 
+use super::checkpoint_error::CheckpointError;
 use std::borrow::Cow;
 use std::collections::HashMap;
 use tch::{Kind, Tensor};
@@ -50,6 +51,12 @@ pub fn to_safetensors(tensors: &[(String, Tensor)], metadata: Option<HashMap<Str
         })
         .collect::<Result<Vec<_>, WeightsError>>()?;
     Ok(safetensors::serialize(views.iter().map(|(n, v)| (n.as_str(), v)), metadata)?)
+}
+
+/// The tensors of a safetensors file on disk; an error names the file.
+pub fn read_safetensors(path: &std::path::Path) -> Result<HashMap<String, Tensor>, CheckpointError> {
+    let bytes = std::fs::read(path).map_err(|e| CheckpointError::file(path, e))?;
+    from_safetensors(&bytes).map_err(|e| CheckpointError::file(path, e))
 }
 
 /// Parses safetensors bytes into CPU f32 tensors, keyed by name.

@@ -41,6 +41,29 @@ pub struct ResolvedSpec {
     pub reward_checkpoint: Option<String>,
 }
 
+/// One table of spec names per enum: `NAMES`, `name()` and `parse()` read it, so a
+/// name is spelled once and an unknown one is refused instead of falling through.
+macro_rules! spec_names {
+    ($ty:ty { $($variant:ident => $name:literal),+ $(,)? }) => {
+        impl $ty {
+            pub const NAMES: &'static [&'static str] = &[$($name),+];
+
+            pub fn name(self) -> &'static str {
+                match self {
+                    $(Self::$variant => $name),+
+                }
+            }
+
+            pub fn parse(name: &str) -> Option<Self> {
+                match name {
+                    $($name => Some(Self::$variant),)+
+                    _ => None,
+                }
+            }
+        }
+    };
+}
+
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
 #[serde(rename_all = "lowercase")]
 pub enum JobKind {
@@ -57,13 +80,28 @@ pub enum Algorithm {
     /// Replay-based adversarial baselines (docs/algorithms.md §5): no outer loop.
     FMaxRkl,
     Gail,
+    /// State-only AIRL: its discriminator's `g(s)` is the transferable reward.
+    Airl,
 }
 
+spec_names!(JobKind { Rl => "rl", Collect => "collect", Irl => "irl" });
+spec_names!(Algorithm { StIrl => "st-irl", MaxEntIrl => "maxent-irl", FIrl => "f-irl", FMaxRkl => "f-max-rkl", Gail => "gail", Airl => "airl" });
+
+/// `critic.optimizer`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum CriticOptimizer {
+    RmsProp,
+    Adam,
+    Sgd,
+}
+spec_names!(CriticOptimizer { RmsProp => "rmsprop", Adam => "adam", Sgd => "sgd" });
+
 impl Algorithm {
-    /// f-MAX-RKL and GAIL train a discriminator on replay states beside SAC,
+    /// f-MAX-RKL, GAIL and AIRL train a discriminator on the replay beside SAC,
     /// instead of the iterations of §4.
     pub fn is_adversarial(self) -> bool {
-        matches!(self, Self::FMaxRkl | Self::Gail)
+        matches!(self, Self::FMaxRkl | Self::Gail | Self::Airl)
     }
 }
 
@@ -130,7 +168,7 @@ pub struct IrlSettings {
 
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct CriticSettings {
-    pub optimizer: String,
+    pub optimizer: CriticOptimizer,
     pub lr: f64,
     pub weight_decay: f64,
     pub clip: f64,
@@ -204,29 +242,21 @@ fn bad(field: &str, problem: impl Into<String>) -> SpecError {
     SpecError { field: field.to_string(), problem: problem.into() }
 }
 
-pub const JOB_KINDS: &[&str] = &["rl", "collect", "irl"];
-pub const ALGORITHMS: &[&str] = &["st-irl", "maxent-irl", "f-irl", "f-max-rkl", "gail"];
-
 /// Looks a dataset up by id; `resolve` uses it to check `irl` jobs against their data.
 pub type DatasetLookup<'a> = &'a dyn Fn(&str) -> Option<DatasetMeta>;
 
 /// Fills defaults and validates. The result is what the job runs with. Without
 /// `datasets`, an `irl` job's dataset is not checked (used to validate files offline).
 pub fn resolve(spec: &JobSpec, datasets: Option<DatasetLookup>) -> Result<ResolvedSpec, SpecError> {
-    let kind = match spec.kind.as_str() {
-        "rl" => JobKind::Rl,
-        "collect" => JobKind::Collect,
-        "irl" => JobKind::Irl,
-        other => {
-            let got = if other.is_empty() { "nothing".to_string() } else { format!("`{other}`") };
-            return Err(bad("kind", format!("unknown job kind {got}; expected one of: {}", JOB_KINDS.join(", "))));
-        }
-    };
+    let kind = JobKind::parse(&spec.kind).ok_or_else(|| {
+        let got = if spec.kind.is_empty() { "nothing".to_string() } else { format!("`{}`", spec.kind) };
+        bad("kind", format!("unknown job kind {got}; expected one of: {}", JobKind::NAMES.join(", ")))
+    })?;
     if spec.env.trim().is_empty() {
         return Err(bad("env", "missing: name a Gymnasium env id such as \"Hopper-v5\""));
     }
     let for_irl = kind == JobKind::Irl;
-    let adversarial = kind == JobKind::Irl && matches!(spec.algorithm.as_deref(), Some("f-max-rkl" | "gail"));
+    let adversarial = kind == JobKind::Irl && spec.algorithm.as_deref().and_then(Algorithm::parse).is_some_and(Algorithm::is_adversarial);
     let sac = spec.sac.clone().unwrap_or_default();
     let rollout = spec.rollout.unwrap_or_default();
     let eval = spec.eval.unwrap_or_default();
@@ -355,13 +385,18 @@ fn resolve_irl(spec: &JobSpec, datasets: Option<DatasetLookup>) -> Result<IrlDra
     let i = spec.irl.clone().unwrap_or_default();
     let c = spec.critic.clone().unwrap_or_default();
     let algorithm = match spec.algorithm.as_deref() {
-        Some("st-irl") | None => Algorithm::StIrl,
-        Some("maxent-irl") => Algorithm::MaxEntIrl,
-        Some("f-irl") => Algorithm::FIrl,
-        Some("f-max-rkl") => Algorithm::FMaxRkl,
-        Some("gail") => Algorithm::Gail,
-        Some(other) => return Err(bad("algorithm", format!("unknown algorithm `{other}`; expected one of: {}", ALGORITHMS.join(", ")))),
+        None => Algorithm::StIrl,
+        Some(name) => {
+            Algorithm::parse(name).ok_or_else(|| bad("algorithm", format!("unknown algorithm `{name}`; expected one of: {}", Algorithm::NAMES.join(", "))))?
+        }
     };
+    if matches!(algorithm, Algorithm::FMaxRkl | Algorithm::Gail) {
+        let r = spec.reward.clone().unwrap_or_default();
+        let set = [("reward.hidden", r.hidden.is_some()), ("reward.bound", r.bound.is_some()), ("reward.inputs", !r.inputs.is_empty())];
+        if let Some((key, _)) = set.iter().find(|(_, set)| *set) {
+            return Err(bad(key, format!("does not apply to {} (its discriminator scores states; it learns no reward net)", algorithm.name())));
+        }
+    }
     let dataset = spec.dataset.clone().ok_or_else(|| bad("dataset", "missing: name an expert dataset id (see `stirl datasets list`)"))?;
     let expert_trajs = positive("expert_trajs", spec.expert_trajs.unwrap_or(1) as u64)? as u32;
     let (expert_return, horizon_from_dataset, obs_dim) = match datasets {
@@ -404,9 +439,9 @@ fn resolve_irl(spec: &JobSpec, datasets: Option<DatasetLookup>) -> Result<IrlDra
     let wgan = algorithm == Algorithm::StIrl && constraint == Constraint::WeightClip;
     let adversarial = algorithm.is_adversarial();
     let (opt, lr, wd) = match (wgan, adversarial) {
-        (true, _) => ("rmsprop", 5e-5, 0.0),
-        (_, true) => ("adam", 3e-4, 0.0),
-        _ => ("adam", 3e-4, 1e-4),
+        (true, _) => (CriticOptimizer::RmsProp, 5e-5, 0.0),
+        (_, true) => (CriticOptimizer::Adam, 3e-4, 0.0),
+        _ => (CriticOptimizer::Adam, 3e-4, 1e-4),
     };
     if adversarial {
         let loop_keys = [
@@ -426,13 +461,14 @@ fn resolve_irl(spec: &JobSpec, datasets: Option<DatasetLookup>) -> Result<IrlDra
             ));
         }
     } else if i.reward_scale.is_some() {
-        return Err(bad("irl.reward_scale", "only applies to algorithm = \"f-max-rkl\" or \"gail\""));
+        return Err(bad("irl.reward_scale", "only applies to algorithm = \"f-max-rkl\", \"gail\" or \"airl\""));
     }
     let half_cheetah = spec.env.starts_with("HalfCheetah");
-    let optimizer = c.optimizer.clone().unwrap_or_else(|| opt.to_string());
-    if !["rmsprop", "adam", "sgd"].contains(&optimizer.as_str()) {
-        return Err(bad("critic.optimizer", format!("unknown optimizer `{optimizer}`; expected rmsprop, adam or sgd")));
-    }
+    let optimizer = match c.optimizer.as_deref() {
+        None => opt,
+        Some(name) => CriticOptimizer::parse(name)
+            .ok_or_else(|| bad("critic.optimizer", format!("unknown optimizer `{name}`; expected one of: {}", CriticOptimizer::NAMES.join(", "))))?,
+    };
     let critic = CriticSettings {
         optimizer,
         lr: positive_real("critic.lr", c.lr.unwrap_or(lr))?,
@@ -504,7 +540,7 @@ fn resolve_background(r: &RewardSpec, algorithm: Algorithm, obs_dim: Option<u32>
     if !matches!(algorithm, Algorithm::StIrl | Algorithm::FIrl) {
         return Err(bad(
             "reward.background_low",
-            format!("does not apply to {}; only st-irl and f-irl (the covariance reward loss) take it", algorithm_name(algorithm)),
+            format!("does not apply to {}; only st-irl and f-irl (the covariance reward loss) take it", algorithm.name()),
         ));
     }
     let (low, high) = (r.background_low.clone(), r.background_high.clone());
@@ -699,7 +735,7 @@ impl From<&ResolvedSpec> for JobSpec {
             seed: Some(s.seed),
             // Derived for looped irl jobs, so not echoed there.
             total_env_steps: irl.is_none_or(|i| i.algorithm.is_adversarial()).then_some(s.total_env_steps),
-            algorithm: irl.map(|i| algorithm_name(i.algorithm).to_string()),
+            algorithm: irl.map(|i| i.algorithm.name().to_string()),
             dataset: irl.map(|i| i.dataset.clone()),
             expert_trajs: irl.map(|i| i.expert_trajs),
             horizon: (s.horizon > 0).then_some(s.horizon),
@@ -739,7 +775,7 @@ impl From<&ResolvedSpec> for JobSpec {
                 }
             }),
             critic: irl.map(|i| CriticSpec {
-                optimizer: Some(i.critic.optimizer.clone()),
+                optimizer: Some(i.critic.optimizer.name().to_string()),
                 lr: Some(i.critic.lr),
                 weight_decay: Some(i.critic.weight_decay),
                 clip: Some(i.critic.clip),
@@ -748,6 +784,8 @@ impl From<&ResolvedSpec> for JobSpec {
                 hidden: Some(i.critic.hidden),
             }),
             reward: match (irl, &s.reward_checkpoint) {
+                // f-MAX-RKL and GAIL learn no reward net, so they have no reward section.
+                (Some(i), _) if matches!(i.algorithm, Algorithm::FMaxRkl | Algorithm::Gail) => None,
                 (Some(i), _) => {
                     let bg = i.reward_background.as_ref();
                     Some(RewardSpec {
@@ -799,16 +837,6 @@ impl From<&ResolvedSpec> for JobSpec {
     }
 }
 
-pub fn algorithm_name(a: Algorithm) -> &'static str {
-    match a {
-        Algorithm::StIrl => "st-irl",
-        Algorithm::MaxEntIrl => "maxent-irl",
-        Algorithm::FIrl => "f-irl",
-        Algorithm::FMaxRkl => "f-max-rkl",
-        Algorithm::Gail => "gail",
-    }
-}
-
 /// Parses a TOML job spec into the wire type; unknown keys are refused with their name.
 pub fn parse_toml(text: &str) -> Result<JobSpec, String> {
     toml::from_str(text).map_err(|e| e.to_string().trim().replace('\n', " "))
@@ -835,6 +863,19 @@ mod tests {
     }
 
     #[test]
+    fn the_reward_net_keys_are_refused_where_no_reward_net_is_learned() {
+        let irl = |algorithm: &str, reward: &str| {
+            let text = format!("kind = \"irl\"\nenv = \"Hopper-v5\"\ndataset = \"d\"\nhorizon = 10\nalgorithm = \"{algorithm}\"\n[reward]\n{reward}");
+            resolve(&parse_toml(&text).unwrap(), None)
+        };
+        let err = irl("gail", "hidden = 32").unwrap_err().to_string();
+        assert_eq!(err, "reward.hidden: does not apply to gail (its discriminator scores states; it learns no reward net)");
+        assert!(irl("f-max-rkl", "inputs = [0]").unwrap_err().to_string().starts_with("reward.inputs: does not apply to f-max-rkl"));
+        let airl = irl("airl", "hidden = 32\nbound = \"tanh\"\ninputs = [0, 1]").unwrap().irl.unwrap();
+        assert_eq!((airl.reward_hidden, airl.reward_bound, airl.reward_inputs), (32, crate::store::checkpoint::RewardBound::Tanh, Some(vec![0, 1])));
+    }
+
+    #[test]
     fn reward_bound_defaults_to_tanh_for_st_irl_and_clamp_otherwise() {
         use crate::store::checkpoint::RewardBound;
         let irl = |algo: &str, extra: &str| format!("kind = \"irl\"\nenv = \"Hopper-v5\"\ndataset = \"d\"\nhorizon = 1000\nalgorithm = \"{algo}\"\n{extra}");
@@ -842,7 +883,7 @@ mod tests {
         assert_eq!(bound(&irl("st-irl", "")).unwrap(), RewardBound::Tanh);
         assert_eq!(bound(&irl("f-irl", "")).unwrap(), RewardBound::Clamp);
         assert_eq!(bound(&irl("st-irl", "[reward]\nbound = \"clamp\"")).unwrap(), RewardBound::Clamp);
-        assert_eq!(bound(&irl("gail", "[reward]\nbound = \"tanh\"")).unwrap(), RewardBound::Tanh);
+        assert_eq!(bound(&irl("airl", "[reward]\nbound = \"tanh\"")).unwrap(), RewardBound::Tanh);
         let err = bound(&irl("st-irl", "[reward]\nbound = \"sigmoid\"")).unwrap_err();
         assert_eq!(err.to_string(), "reward.bound: unknown bound `sigmoid`; expected clamp or tanh");
         let transfer = resolve_offline(&spec("kind = \"rl\"\nenv = \"stirl/PointMazeIV-v0\"\n[reward]\ncheckpoint = \"j-1\"\nbound = \"tanh\""));

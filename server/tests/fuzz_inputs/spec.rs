@@ -462,7 +462,6 @@ mod spec_fuzz {
             prop_assert!(pos(i.reward_lr) && pos(i.critic.lr) && pos(i.critic.clip));
             let nonneg = |v: f64| v.is_finite() && v >= 0.0;
             prop_assert!(nonneg(i.reward_weight_decay) && nonneg(i.critic.weight_decay) && nonneg(i.critic.lambda));
-            prop_assert!(["rmsprop", "adam", "sgd"].contains(&i.critic.optimizer.as_str()));
             prop_assert_eq!(i.divergence.is_some(), i.algorithm == Algorithm::FIrl);
             prop_assert!(i.reward_source == RewardSource::Reward || i.algorithm == Algorithm::StIrl);
             // A looped irl job's budget is derived, never wrapped around.
