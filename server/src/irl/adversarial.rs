@@ -84,7 +84,8 @@ impl AdversarialTrainer {
                 let h = TanhMlp::new(&(vs.root() / "h"), d, width, blocks);
                 // Demonstrations are states only: consecutive stored states are the
                 // expert's transitions, none of them terminal.
-                let pairs = Tensor::cat(&[expert.narrow(1, 0, t - 1), expert.narrow(1, 1, t - 1), expert.ones_like().narrow(1, 1, t - 1).narrow(2, 0, 1)], 2);
+                let live = Tensor::ones([n, t - 1, 1], (Kind::Float, device));
+                let pairs = Tensor::cat(&[expert.narrow(1, 0, t - 1), expert.narrow(1, 1, t - 1), live], 2);
                 (Logit::Airl { g, h, gamma, obs_dim: d }, pairs.view([n * (t - 1), 2 * d + 1]))
             }
             _ => (Logit::State(TanhMlp::new(&vs.root(), d, width, blocks)), expert.view([n * t, d])),

@@ -412,6 +412,9 @@ fn resolve_irl(spec: &JobSpec, datasets: Option<DatasetLookup>) -> Result<IrlDra
             if let Some(h) = spec.horizon.filter(|&h| h != meta.horizon) {
                 return Err(bad("horizon", format!("{h} differs from dataset `{dataset}`'s horizon {}", meta.horizon)));
             }
+            if algorithm == Algorithm::Airl && meta.horizon < 2 {
+                return Err(bad("dataset", format!("`{dataset}` holds 1 state per trajectory; airl scores transitions between consecutive states")));
+            }
             let used = &meta.returns[..(expert_trajs as usize).min(meta.returns.len())];
             let mean = if used.is_empty() { f64::NAN } else { used.iter().sum::<f64>() / used.len() as f64 };
             (mean, meta.horizon, Some(meta.obs_dim))
@@ -919,6 +922,16 @@ mod tests {
         assert_eq!(inputs("inputs = [0, 4]").unwrap_err().to_string(), "reward.inputs: coordinate 4 is past the dataset's 4-wide observations (0 to 3)");
         let transfer = resolve_offline(&spec("kind = \"rl\"\nenv = \"stirl/PointMazeIV-v0\"\n[reward]\ncheckpoint = \"j-1\"\ninputs = [0]"));
         assert!(transfer.unwrap_err().to_string().starts_with("reward.inputs: only applies to irl jobs"));
+    }
+
+    #[test]
+    fn airl_needs_two_states_per_trajectory() {
+        let airl = spec("kind = \"irl\"\nenv = \"stirl/PointMaze-v0\"\ndataset = \"d-1\"\nalgorithm = \"airl\"");
+        let one_state = |_: &str| Some(DatasetMeta { horizon: 1, ..point_maze_dataset() });
+        let err = resolve(&airl, Some(&one_state)).unwrap_err().to_string();
+        assert_eq!(err, "dataset: `d-1` holds 1 state per trajectory; airl scores transitions between consecutive states");
+        let lookup = |_: &str| Some(point_maze_dataset());
+        assert!(resolve(&airl, Some(&lookup)).is_ok());
     }
 
     #[test]
