@@ -107,8 +107,10 @@ impl AdversarialTrainer {
         }
     }
 
-    /// One discriminator step on the SAC batch against as many expert rows; returns the loss.
-    pub fn step(&mut self, batch: &Transitions, rng: &mut impl Rng) -> f64 {
+    /// One discriminator step on the SAC batch against as many expert rows, then
+    /// SAC's reward for that batch from the updated discriminator: the loss and the
+    /// `[n]` rewards. The batch is normalised once for both.
+    pub fn update(&mut self, batch: &Transitions, rng: &mut impl Rng) -> (f64, Tensor) {
         let agent = self.rows(batch);
         let n = agent.size()[0];
         let len = self.expert.size()[0];
@@ -118,12 +120,16 @@ impl AdversarialTrainer {
         let logit = &self.logit;
         let loss = bce_loss(&logit.forward(&expert), &logit.forward(&agent)) + self.lambda * gradient_penalty(|x| logit.forward(x), &expert, &agent, &eps);
         self.opt.minimize(&loss);
-        f64::try_from(&loss).unwrap_or(f64::NAN)
+        (f64::try_from(&loss).unwrap_or(f64::NAN), self.reward_of_rows(&agent))
     }
 
     /// SAC's reward for a batch, `[n]`.
     pub fn reward(&self, batch: &Transitions) -> Tensor {
-        tch::no_grad(|| self.reward.reward(&self.logit.forward(&self.rows(batch)), self.scale))
+        self.reward_of_rows(&self.rows(batch))
+    }
+
+    fn reward_of_rows(&self, rows: &Tensor) -> Tensor {
+        tch::no_grad(|| self.reward.reward(&self.logit.forward(rows), self.scale))
     }
 
     /// AIRL's transferable reward `g` as a PyTorch `state_dict` (`fc1.weight`, …);
@@ -215,7 +221,7 @@ mod tests {
         let softplus = |x: f64| (1.0 + x.exp()).ln();
         // BCE with labels 1 (expert, drawn twice) and 0 (agent), averaged over 4 rows.
         let want = (2.0 * softplus(-fe) + softplus(fa[0]) + softplus(fa[1])) / 4.0;
-        let got = d.step(&agent.view(), &mut rng);
+        let (got, _) = d.update(&agent.view(), &mut rng);
         assert!((got - want).abs() < 1e-5, "loss {got}, by hand {want}");
     }
 
@@ -230,7 +236,7 @@ mod tests {
             let s = settings(algorithm);
             let mut d = AdversarialTrainer::new(&s, &expert, 0.99, Device::Cpu);
             for _ in 0..200 {
-                d.step(&agent.view(), &mut rng);
+                let _ = d.update(&agent.view(), &mut rng);
             }
             let r_expert = f64::try_from(d.reward(&expert_batch.view()).mean(Kind::Float)).unwrap();
             let r_agent = f64::try_from(d.reward(&agent.view()).mean(Kind::Float)).unwrap();
@@ -283,7 +289,7 @@ mod tests {
         let agent = batch(&Tensor::randn([8, 2], (Kind::Float, Device::Cpu)), 0.1, 0.0);
         for algorithm in ["f-max-rkl", "airl"] {
             let mut a = AdversarialTrainer::new(&settings(algorithm), &expert, 0.99, Device::Cpu);
-            a.step(&agent.view(), &mut rng);
+            let _ = a.update(&agent.view(), &mut rng);
             let saved: HashMap<String, Tensor> = a.named_state().into_iter().map(|(n, t)| (n, t.copy())).collect();
             let mut b = AdversarialTrainer::new(&settings(algorithm), &expert, 0.99, Device::Cpu);
             b.restore(&saved).unwrap();

@@ -305,8 +305,9 @@ impl<'a> Learner<'a> {
             // §5: one discriminator step on the batch, then SAC on its reward.
             (None, Some(disc), _) => {
                 let transitions = Transitions { obs: &batch.obs, next_obs: &batch.next_obs, terminated: &batch.terminated };
-                self.last_disc_loss = disc.step(&transitions, &mut self.rng);
-                disc.reward(&transitions)
+                let (loss, rewards) = disc.update(&transitions, &mut self.rng);
+                self.last_disc_loss = loss;
+                rewards
             }
             (None, None, Some(reward)) => reward.score(&batch.obs),
             (None, None, None) => batch.rewards.shallow_clone(),
