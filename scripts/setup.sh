@@ -38,9 +38,9 @@ if ! "$VENV/bin/python" -c "import stirl_worker, pytest, tensorboard, grpc_refle
 fi
 
 # The Python client is its own distribution (client-py/README.md says why); [dev] adds
-# its optional tqdm, pandas and gymnasium, and its test tools. Never its [sb3] extra,
-# which pulls torch.
-if ! "$VENV/bin/python" -c "import stirl, stirl.wrappers, tqdm, pandas" 2>/dev/null; then
+# its optional tqdm, pandas and gymnasium, minari and datasets (stirl.formats), and its
+# test tools. Never its [sb3] extra, which pulls torch.
+if ! "$VENV/bin/python" -c "import stirl, stirl.wrappers, tqdm, pandas, minari, h5py, datasets, jsonpickle" 2>/dev/null; then
   echo "setup: installing the client package"
   pip install -e "./client-py[dev]"
 fi

@@ -3,6 +3,7 @@
 
 pub mod compare;
 pub mod embedded;
+pub mod formats;
 pub mod maze;
 pub mod plot;
 pub mod plot_maze;

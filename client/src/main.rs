@@ -204,12 +204,19 @@ enum DatasetsCmd {
     /// Show one dataset's metadata and per-episode returns.
     Show { id: String },
     /// Register (N, T, d) expert states from a .npy or .npz file (key `obs`; an .npz may add
-    /// the episodes' true returns as `returns` (N,), for IRL's expert ratio and normalized score).
+    /// the episodes' true returns as `returns` (N,), for IRL's expert ratio and normalized score),
+    /// or from a Minari or imitation dataset folder, which the Python client converts
+    /// (`$STIRL_PYTHON -m stirl.formats`, default python3).
     Import {
-        file: PathBuf,
+        #[arg(value_name = "PATH")]
+        path: PathBuf,
         /// The env the states come from; their width must match its observations.
         #[arg(long)]
         env: String,
+        /// Folders only: cut longer episodes to T steps (a truncated episode shorter than
+        /// the longest is refused otherwise).
+        #[arg(long, value_name = "T")]
+        horizon: Option<u32>,
     },
 }
 
@@ -346,11 +353,24 @@ async fn run(cli: Cli) -> anyhow::Result<i32> {
             println!("  source       {}", d.source);
             Ok(0)
         }
-        Cmd::Datasets(DatasetsCmd::Import { file, env }) => {
-            let size = std::fs::metadata(&file).with_context(|| format!("cannot read {}", file.display()))?.len();
-            anyhow::ensure!(size <= IMPORT_LIMIT, "{} is {:.1} MiB; the import limit is 15 MiB", file.display(), size as f64 / (1 << 20) as f64);
-            let data = std::fs::read(&file).with_context(|| format!("cannot read {}", file.display()))?;
-            let file_name = file.file_name().and_then(|f| f.to_str()).unwrap_or_default().to_string();
+        Cmd::Datasets(DatasetsCmd::Import { path, env, horizon }) => {
+            // A folder is converted first; the temp file goes when `converted` is dropped.
+            let converted = if path.is_dir() {
+                let converted = stirl::formats::convert_folder(&stirl::formats::python(), &path, horizon)?;
+                eprintln!("{}", converted.summary);
+                Some(converted)
+            } else {
+                anyhow::ensure!(horizon.is_none(), "{}: --horizon applies to dataset folders; a .npy or .npz file is imported as it is", path.display());
+                None
+            };
+            let (file, file_name) = match &converted {
+                Some(c) => (c.path.clone(), stirl::formats::upload_name(&path)),
+                None => (path.clone(), path.file_name().and_then(|f| f.to_str()).unwrap_or_default().to_string()),
+            };
+            let size = std::fs::metadata(&file).with_context(|| format!("cannot read {}", path.display()))?.len();
+            anyhow::ensure!(size <= IMPORT_LIMIT, "{} is {:.1} MiB; the import limit is 15 MiB", path.display(), size as f64 / (1 << 20) as f64);
+            let data = std::fs::read(&file).with_context(|| format!("cannot read {}", path.display()))?;
+            drop(converted);
             let mut client = connect(&cli.conn).await?;
             let d = grpc(client.import_dataset(ImportDatasetRequest { env, file_name, data }).await)?;
             println!("{} ({} episodes x {} steps of {})", d.id, d.episodes, d.horizon, d.env);

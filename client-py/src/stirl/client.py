@@ -159,20 +159,55 @@ class Datasets:
     def __init__(self, client: Client):
         self._client = client
 
-    def import_(self, path: str | os.PathLike, env: str) -> jobs_pb2.Dataset:
-        """Registers `(N, T, d)` expert states from a .npy or .npz file (key `obs`, and
-        optionally `returns`) for `env`. The server checks the width against the env
-        through a connected worker; InvalidDataset carries its reason when it refuses."""
+    def import_(
+        self, path: str | os.PathLike, env: str, horizon: int | None = None
+    ) -> jobs_pb2.Dataset:
+        """Registers expert states for `env` from a .npy or .npz file (key `obs`, and
+        optionally `acts` and `returns`), or from a Minari or imitation dataset folder,
+        which `stirl.formats` converts here first (`horizon` cuts its episodes to that
+        many steps; see docs/configuration.md, "Datasets"). The server checks the width
+        against the env through a connected worker; InvalidDataset carries its reason
+        when it refuses, or the converter's when the folder cannot be read."""
         path = Path(path)
-        size = path.stat().st_size
+        if path.is_dir():
+            from stirl import formats
+
+            converted = formats.convert(path, horizon)
+            name, data = converted.upload_name, converted.npz_bytes()
+            size = len(data)
+        else:
+            if horizon is not None:
+                raise InvalidDataset(
+                    f"{path}: horizon= applies to dataset folders; a .npy or .npz file is "
+                    "imported as it is"
+                )
+            name, data, size = path.name, None, path.stat().st_size
         if size > IMPORT_LIMIT:
             raise InvalidDataset(
                 f"{path} is {size / (1 << 20):.1f} MiB; the import limit is 15 MiB"
             )
         request = jobs_pb2.ImportDatasetRequest(
-            env=env, file_name=path.name, data=path.read_bytes()
+            env=env, file_name=name, data=data if data is not None else path.read_bytes()
         )
         return self._client._call("ImportDataset", request, InvalidDataset)
+
+    def get(self, dataset: str) -> jobs_pb2.Dataset:
+        """One dataset's metadata: env, episodes, horizon, obs_dim, returns, source."""
+        return self._client._call("GetDataset", jobs_pb2.GetDatasetRequest(id=dataset))
+
+    def read(self, dataset: str) -> bytes:
+        """The dataset's `.npz` bytes (`obs (N, T, d)`, ...; docs/configuration.md)."""
+        request = jobs_pb2.DownloadDatasetRequest(id=dataset)
+        return b"".join(c.data for c in self._client._stream("DownloadDataset", request))
+
+    def download(self, dataset: str, dest: str | os.PathLike) -> Path:
+        """Writes the dataset's `.npz` to `dest` (a file, or a folder to put `<id>.npz`
+        in) and returns the path; `numpy.load` reads it."""
+        dest = Path(dest)
+        if dest.is_dir():
+            dest = dest / f"{dataset}.npz"
+        write_atomic(dest, self.read(dataset))
+        return dest
 
     def list(self) -> list[jobs_pb2.Dataset]:
         return list(self._client._call("ListDatasets", jobs_pb2.ListDatasetsRequest()).datasets)
