@@ -180,12 +180,23 @@ impl IrlTrainer {
         maybe_apply(self.norm.as_ref(), &draw_background(b, rng).to_device(self.device))
     }
 
+    /// `states` plus Gaussian noise of std `reward.input_noise` (docs/algorithms.md,
+    /// "Input noise"): the reward loss scores these, the critic the clean ones.
+    fn jitter(&self, states: &Tensor, rng: &mut impl Rng) -> Tensor {
+        let std = self.settings.reward_input_noise;
+        if std == 0.0 {
+            return states.shallow_clone();
+        }
+        states + random::normal(rng, &states.size(), self.device) * std
+    }
+
     /// One reward step; returns the loss and, with background states, their mean reward.
     fn reward_step(&mut self, agent: &Tensor, rng: &mut impl Rng) -> (f64, Option<f64>) {
         let (mut loss, spread) = match self.settings.algorithm {
             Algorithm::MaxEntIrl => {
                 let horizon = agent.size()[1];
-                (maxent_loss(&self.reward.forward(&agent.flatten(0, 1)), &self.reward.forward(&self.flat_expert()), horizon), None)
+                let (agent, expert) = (self.jitter(&agent.flatten(0, 1), rng), self.jitter(&self.flat_expert(), rng));
+                (maxent_loss(&self.reward.forward(&agent), &self.reward.forward(&expert), horizon), None)
             }
             algorithm => {
                 let states = self.covariance_sample(agent, rng);
@@ -194,17 +205,21 @@ impl IrlTrainer {
                     (Algorithm::FIrl, Some(d)) => d.h(&scores),
                     _ => scores,
                 };
-                (covariance_loss(&h, &self.reward.forward(&states)), Some(per_state_spread(&h)))
+                (covariance_loss(&h, &self.reward.forward(&self.jitter(&states, rng))), Some(per_state_spread(&h)))
             }
         };
         let mut background = None;
         if let (Some(b), Some(spread)) = (self.settings.reward_background.clone(), spread) {
             let states = self.background_states(&b, rng);
             let expert = self.flat_expert();
-            let caps = tch::no_grad(|| nearest_rewards(&self.reward.forward(&expert), &expert, &states, self.settings.reward_inputs.as_deref()));
+            let expert_rewards = self.reward.forward(&expert);
+            let caps = background_caps(&expert_rewards.detach(), &expert, &states, self.settings.reward_inputs.as_deref(), b.slope);
             let r = self.reward.forward(&states);
             background = Some(f64::try_from(r.mean(Kind::Float)).unwrap_or(f64::NAN));
             loss = background_penalty(&r, &caps, b.weight * spread) + &loss;
+            if b.slope > 0.0 {
+                loss = level_penalty(&expert_rewards, b.weight * spread) + &loss;
+            }
         }
         self.reward_opt.minimize(&loss);
         (f64::try_from(&loss).unwrap_or(f64::NAN), background)
@@ -246,16 +261,25 @@ fn draw_background(b: &Background, rng: &mut impl Rng) -> Tensor {
     Tensor::from_slice(&u).view([b.states as i64, d as i64])
 }
 
-/// For each of the `[n, d]` background states, the reward of the expert state
-/// nearest to it (Euclidean, over the coordinates the reward reads): `expert_rewards`
-/// are the `[m]` rewards of the `[m, d]` expert states.
-fn nearest_rewards(expert_rewards: &Tensor, expert: &Tensor, background: &Tensor, inputs: Option<&[u32]>) -> Tensor {
+/// For each of the `[n, d]` background states `u`, its cap `r(e) - slope · ‖u - e‖`,
+/// where `e` is the expert state nearest to it (Euclidean, over the coordinates the
+/// reward reads) and `r(e)` its reward: `expert_rewards` are the `[m]` rewards of the
+/// `[m, d]` expert states.
+fn background_caps(expert_rewards: &Tensor, expert: &Tensor, background: &Tensor, inputs: Option<&[u32]>, slope: f64) -> Tensor {
     let read = |t: &Tensor| match inputs {
         Some(i) => t.index_select(1, &Tensor::from_slice(&i.iter().map(|&k| k as i64).collect::<Vec<_>>()).to_device(t.device())),
         None => t.shallow_clone(),
     };
-    let nearest = Tensor::cdist(&read(background), &read(expert), 2.0, None).argmin(1, false);
-    expert_rewards.index_select(0, &nearest)
+    let (distance, nearest) = Tensor::cdist(&read(background), &read(expert), 2.0, None).min_dim(1, false);
+    expert_rewards.index_select(0, &nearest) - distance * slope
+}
+
+/// `weight · (mean r_θ(expert))²`. The covariance loss does not see the reward's
+/// level, and a sloped cap pushes every background state below the expert state
+/// beside it, dragging the shared net (expert states included) down to the bound;
+/// this holds the expert states' mean at 0 instead.
+fn level_penalty(expert_rewards: &Tensor, weight: f64) -> Tensor {
+    expert_rewards.mean(Kind::Float).square() * weight
 }
 
 /// `weight · mean max(0, r_θ(u) - cap(u))²` over the background states' rewards: an
@@ -300,15 +324,22 @@ mod tests {
 
     /// Each background state takes the reward of its nearest expert state, measured
     /// over the reward's inputs only: coordinate 1 is ignored with `inputs = [0]`.
+    /// A slope lowers the cap by the distance to that state.
     #[test]
     fn a_background_state_is_capped_by_its_nearest_expert_state() {
         let expert = Tensor::from_slice(&[0.0f32, 0.0, 1.0, 9.0, 3.0, 0.0]).view([3, 2]);
         let rewards = Tensor::from_slice(&[-5.0f32, 2.0, 7.0]);
         let background = Tensor::from_slice(&[0.4f32, 9.0, 0.6, 0.0, 2.5, 0.0]).view([3, 2]);
-        let all = Vec::<f32>::try_from(nearest_rewards(&rewards, &expert, &background, None)).unwrap();
-        assert_eq!(all, vec![2.0, -5.0, 7.0]);
-        let x_only = Vec::<f32>::try_from(nearest_rewards(&rewards, &expert, &background, Some(&[0]))).unwrap();
-        assert_eq!(x_only, vec![-5.0, 2.0, 7.0]);
+        let caps = |inputs: Option<&[u32]>, slope: f64| Vec::<f32>::try_from(background_caps(&rewards, &expert, &background, inputs, slope)).unwrap();
+        assert_eq!(caps(None, 0.0), vec![2.0, -5.0, 7.0]);
+        assert_eq!(caps(Some(&[0]), 0.0), vec![-5.0, 2.0, 7.0]);
+        // Distances 0.6, 0.6 and 0.5 to the nearest states; slope 2 lowers by 1.2, 1.2, 1.0.
+        let sloped = caps(None, 2.0);
+        for (got, want) in sloped.iter().zip([0.8f32, -6.2, 6.0]) {
+            assert!((got - want).abs() < 1e-5, "{sloped:?}");
+        }
+        // Expert rewards -5, 2, 7: mean 4/3, so weight 3 gives 3 · 16/9 = 16/3.
+        assert!((f64::try_from(level_penalty(&rewards, 3.0)).unwrap() - 16.0 / 3.0).abs() < 1e-5);
     }
 
     /// Expert states at s = +1 and agent states at s = -1 say nothing about s = ±3.
@@ -332,7 +363,7 @@ mod tests {
                 let mut loss = covariance_loss(&h, &reward.forward(&states));
                 if let Some(b) = &background {
                     let u = draw_background(b, &mut rng);
-                    let caps = nearest_rewards(&reward.forward(&expert_states).detach(), &expert_states, &u, None);
+                    let caps = background_caps(&reward.forward(&expert_states).detach(), &expert_states, &u, None, b.slope);
                     loss = background_penalty(&reward.forward(&u), &caps, b.weight * per_state_spread(&h)) + &loss;
                 }
                 opt.minimize(&loss);
@@ -340,7 +371,7 @@ mod tests {
             Vec::<f32>::try_from(reward.forward(&probe)).unwrap()
         };
         let plain = fit(None);
-        let held = fit(Some(Background { low: vec![-3.0], high: vec![3.0], weight: 1.0, states: 200 }));
+        let held = fit(Some(Background { low: vec![-3.0], high: vec![3.0], weight: 1.0, states: 200, slope: 0.0 }));
         assert!(plain[2] > plain[0], "without background the tilt runs on past the expert: {plain:?}");
         assert!(held[0] > held[1] + 1.0, "the expert still scores above the agent: {held:?}");
         let gap = held[0] - held[1];
@@ -371,5 +402,24 @@ mod tests {
         let agent = Tensor::from_slice(&[0.0f32; 12]).view([2, 3, 2]);
         let (losses, _) = trainer.iterate(&agent, &mut rand::rngs::StdRng::seed_from_u64(0));
         assert!(losses.wasserstein.is_some_and(f64::is_finite) && losses.reward.is_finite(), "{losses:?}");
+    }
+
+    /// `reward.input_noise` adds N(0, σ²) to each coordinate of the states the reward
+    /// loss scores, drawn from the job's RNG (the same seed gives the same noise);
+    /// at 0 the states pass through untouched.
+    #[test]
+    fn input_noise_jitters_the_reward_losss_states_by_its_std() {
+        let expert = Tensor::zeros([1, 3, 2], (Kind::Float, Device::Cpu));
+        let states = Tensor::full([5_000, 2], 1.5, (Kind::Float, Device::Cpu));
+        let clean = IrlTrainer::new(settings(""), expert.shallow_clone(), Device::Cpu);
+        let mut rng = rand::rngs::StdRng::seed_from_u64(7);
+        assert!(clean.jitter(&states, &mut rng).equal(&states));
+
+        let noisy = IrlTrainer::new(settings("[reward]\ninput_noise = 0.3"), expert, Device::Cpu);
+        let draw = |seed| noisy.jitter(&states, &mut rand::rngs::StdRng::seed_from_u64(seed));
+        let noise = draw(7) - &states;
+        let (mean, std) = (f64::try_from(noise.mean(Kind::Float)).unwrap(), f64::try_from(noise.std(true)).unwrap());
+        assert!(mean.abs() < 0.02 && (std - 0.3).abs() < 0.01, "noise mean {mean}, std {std}");
+        assert!(draw(7).equal(&draw(7)) && !draw(7).equal(&draw(8)));
     }
 }

@@ -126,6 +126,8 @@ pub struct Background {
     pub high: Vec<f32>,
     pub weight: f64,
     pub states: u32,
+    /// How fast the cap falls with the distance to the nearest expert state.
+    pub slope: f64,
 }
 
 /// The IRL loop (docs/algorithms.md §4), with f-IRL's defaults.
@@ -159,6 +161,9 @@ pub struct IrlSettings {
     /// Uniform background states that hold `r_θ` near 0 off the data
     /// (`reward.background_*`); `None`: off.
     pub reward_background: Option<Background>,
+    /// Std of the Gaussian noise on the states the reward loss scores
+    /// (`reward.input_noise`); 0: off.
+    pub reward_input_noise: f64,
     /// f-max-rkl and gail only.
     pub reward_scale: f64,
     /// Feed the reward and the critic or discriminator `(s - mean) / std` with the
@@ -311,6 +316,9 @@ pub fn resolve(spec: &JobSpec, datasets: Option<DatasetLookup>) -> Result<Resolv
     if kind != JobKind::Irl && !reward.inputs.is_empty() {
         return Err(bad("reward.inputs", "only applies to irl jobs (a transfer job takes the inputs from its checkpoint)"));
     }
+    if kind != JobKind::Irl && reward.input_noise.is_some() {
+        return Err(bad("reward.input_noise", "only applies to irl jobs (the noise shapes the reward while it is learned)"));
+    }
     if kind != JobKind::Irl && background_set(&reward) {
         return Err(bad("reward.background_low", "only applies to irl jobs (background states shape the reward while it is learned)"));
     }
@@ -392,7 +400,12 @@ fn resolve_irl(spec: &JobSpec, datasets: Option<DatasetLookup>) -> Result<IrlDra
     };
     if matches!(algorithm, Algorithm::FMaxRkl | Algorithm::Gail) {
         let r = spec.reward.clone().unwrap_or_default();
-        let set = [("reward.hidden", r.hidden.is_some()), ("reward.bound", r.bound.is_some()), ("reward.inputs", !r.inputs.is_empty())];
+        let set = [
+            ("reward.hidden", r.hidden.is_some()),
+            ("reward.bound", r.bound.is_some()),
+            ("reward.inputs", !r.inputs.is_empty()),
+            ("reward.input_noise", r.input_noise.is_some()),
+        ];
         if let Some((key, _)) = set.iter().find(|(_, set)| *set) {
             return Err(bad(key, format!("does not apply to {} (its discriminator scores states; it learns no reward net)", algorithm.name())));
         }
@@ -505,6 +518,7 @@ fn resolve_irl(spec: &JobSpec, datasets: Option<DatasetLookup>) -> Result<IrlDra
         reward_bound: resolve_bound(algorithm, spec.reward.as_ref().and_then(|r| r.bound.as_deref()))?,
         reward_inputs: resolve_inputs(spec.reward.as_ref().map_or(&[][..], |r| &r.inputs), obs_dim)?,
         reward_background: resolve_background(&spec.reward.clone().unwrap_or_default(), algorithm, obs_dim)?,
+        reward_input_noise: resolve_input_noise(spec.reward.as_ref().and_then(|r| r.input_noise), algorithm)?,
         reward_scale: positive_real("irl.reward_scale", i.reward_scale.unwrap_or(if half_cheetah { 2.0 } else { 0.2 }))?,
         // §5 normalises the replay-based baselines' inputs (not HalfCheetah's); the
         // f-IRL loop (§4) does not, unless the spec asks.
@@ -564,11 +578,32 @@ fn resolve_background(r: &RewardSpec, algorithm: Algorithm, obs_dim: Option<u32>
     if states > MAX_BACKGROUND_STATES {
         return Err(bad("reward.background_states", format!("{states} is above the limit of {MAX_BACKGROUND_STATES}")));
     }
-    Ok(Some(Background { low, high, weight, states: states as u32 }))
+    let slope = r.background_slope.unwrap_or(0.0);
+    if !(slope.is_finite() && slope >= 0.0) {
+        return Err(bad("reward.background_slope", format!("must be a finite number ≥ 0, got {slope}")));
+    }
+    Ok(Some(Background { low, high, weight, states: states as u32, slope }))
+}
+
+/// `reward.input_noise`: a finite std ≥ 0, for the algorithms whose reward loss
+/// scores states (AIRL's `g` is trained inside its discriminator).
+fn resolve_input_noise(noise: Option<f64>, algorithm: Algorithm) -> Result<f64, SpecError> {
+    let Some(std) = noise else { return Ok(0.0) };
+    if algorithm == Algorithm::Airl {
+        return Err(bad("reward.input_noise", "does not apply to airl (its reward g is trained inside the discriminator)"));
+    }
+    if !(std.is_finite() && std >= 0.0) {
+        return Err(bad("reward.input_noise", format!("must be a finite number ≥ 0, got {std}")));
+    }
+    Ok(std)
 }
 
 fn background_set(r: &RewardSpec) -> bool {
-    !r.background_low.is_empty() || !r.background_high.is_empty() || r.background_weight.is_some() || r.background_states.is_some()
+    !r.background_low.is_empty()
+        || !r.background_high.is_empty()
+        || r.background_weight.is_some()
+        || r.background_states.is_some()
+        || r.background_slope.is_some()
 }
 
 /// Background states drawn per reward step, at most: a few times the expert and
@@ -800,6 +835,8 @@ impl From<&ResolvedSpec> for JobSpec {
                         background_high: bg.map(|b| b.high.clone()).unwrap_or_default(),
                         background_weight: bg.map(|b| b.weight),
                         background_states: bg.map(|b| b.states),
+                        background_slope: bg.map(|b| b.slope),
+                        input_noise: (i.reward_input_noise > 0.0).then_some(i.reward_input_noise),
                     })
                 }
                 (None, Some(c)) => Some(RewardSpec { checkpoint: Some(c.clone()), ..Default::default() }),
@@ -919,6 +956,20 @@ mod tests {
         assert_eq!(inputs("").unwrap(), None);
         assert_eq!(inputs("inputs = [0, 1]").unwrap(), Some(vec![0, 1]));
         assert_eq!(inputs("inputs = [1, 1]").unwrap_err().to_string(), "reward.inputs: coordinate 1 is listed twice");
+        let noise = |algorithm: &str, text: &str| {
+            let spec = spec(&format!("kind = \"irl\"\nenv = \"stirl/PointMaze-v0\"\ndataset = \"d-1\"\nalgorithm = \"{algorithm}\"\n[reward]\n{text}"));
+            resolve(&spec, Some(&lookup)).map(|s| s.irl.unwrap().reward_input_noise).map_err(|e| e.to_string())
+        };
+        assert_eq!(noise("st-irl", ""), Ok(0.0));
+        assert_eq!(noise("maxent-irl", "input_noise = 0.5"), Ok(0.5));
+        assert_eq!(noise("st-irl", "input_noise = -0.1"), Err("reward.input_noise: must be a finite number ≥ 0, got -0.1".into()));
+        assert_eq!(
+            noise("airl", "input_noise = 0.5"),
+            Err("reward.input_noise: does not apply to airl (its reward g is trained inside the discriminator)".into())
+        );
+        assert!(noise("gail", "input_noise = 0.5").unwrap_err().starts_with("reward.input_noise: does not apply to gail"));
+        let transfer = resolve_offline(&spec("kind = \"rl\"\nenv = \"stirl/PointMazeIV-v0\"\n[reward]\ncheckpoint = \"j-1\"\ninput_noise = 0.5"));
+        assert!(transfer.unwrap_err().to_string().starts_with("reward.input_noise: only applies to irl jobs"));
         assert_eq!(inputs("inputs = [0, 4]").unwrap_err().to_string(), "reward.inputs: coordinate 4 is past the dataset's 4-wide observations (0 to 3)");
         let transfer = resolve_offline(&spec("kind = \"rl\"\nenv = \"stirl/PointMazeIV-v0\"\n[reward]\ncheckpoint = \"j-1\"\ninputs = [0]"));
         assert!(transfer.unwrap_err().to_string().starts_with("reward.inputs: only applies to irl jobs"));
@@ -944,7 +995,10 @@ mod tests {
         let err = |algorithm: &str, text: &str| background(algorithm, text).unwrap_err().to_string();
         assert_eq!(background("st-irl", "").unwrap(), None);
         let box4 = "background_low = [0, 0, 0, 0]\nbackground_high = [1, 1, 0, 0]";
-        assert_eq!(background("st-irl", box4).unwrap(), Some(Background { low: vec![0.0; 4], high: vec![1.0, 1.0, 0.0, 0.0], weight: 1.0, states: 1_000 }));
+        assert_eq!(
+            background("st-irl", box4).unwrap(),
+            Some(Background { low: vec![0.0; 4], high: vec![1.0, 1.0, 0.0, 0.0], weight: 1.0, states: 1_000, slope: 0.0 })
+        );
         assert_eq!(
             background("f-irl", &format!("{box4}\nbackground_weight = 5\nbackground_states = 10")).unwrap().map(|b| (b.weight, b.states)),
             Some((5.0, 10))
@@ -963,6 +1017,8 @@ mod tests {
         );
         assert_eq!(err("st-irl", &format!("{box4}\nbackground_weight = 0")), "reward.background_weight: must be a positive number, got 0");
         assert_eq!(err("st-irl", &format!("{box4}\nbackground_states = 100001")), "reward.background_states: 100001 is above the limit of 100000");
+        assert_eq!(background("st-irl", &format!("{box4}\nbackground_slope = 3")).unwrap().map(|b| b.slope), Some(3.0));
+        assert_eq!(err("st-irl", &format!("{box4}\nbackground_slope = -1")), "reward.background_slope: must be a finite number ≥ 0, got -1");
         assert_eq!(err("gail", box4), "reward.background_low: does not apply to gail; only st-irl and f-irl (the covariance reward loss) take it");
         let transfer = resolve_offline(&spec(&format!("kind = \"rl\"\nenv = \"stirl/PointMazeIV-v0\"\n[reward]\ncheckpoint = \"j-1\"\n{box4}")));
         assert!(transfer.unwrap_err().to_string().starts_with("reward.background_low: only applies to irl jobs"));

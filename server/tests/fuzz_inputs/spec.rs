@@ -91,6 +91,8 @@ mod spec_fuzz {
         ("reward", "background_high", Ty::Floats),
         ("reward", "background_weight", Ty::F64),
         ("reward", "background_states", Ty::U32),
+        ("reward", "input_noise", Ty::F64),
+        ("reward", "background_slope", Ty::F64),
         ("collect", "job", Ty::Text),
         ("collect", "checkpoint", Ty::Text),
         ("collect", "episodes", Ty::U32),
