@@ -14,6 +14,7 @@ import pytest
 
 import stirl
 from formats_data import ENV, Rollout, imitation_folder, minari_folder, rollout
+from stirl.formats import upload_name
 
 pytestmark = pytest.mark.filterwarnings("ignore::UserWarning", "ignore::DeprecationWarning")
 
@@ -112,6 +113,8 @@ def test_the_cli_converts_a_folder_through_the_python_client(
     )
     dataset = client.datasets.get(out.stdout.split()[0])
     check_stored(client, dataset, mixed, 8, tmp_path)
+    # The CLI imports under the name the Python converter gives the folder.
+    assert dataset.source.startswith(f"imported from {upload_name(folder)} "), dataset.source
 
     out = server.cli("datasets", "import", str(folder), "--env", ENV, "--horizon", "4")
     assert out.returncode == 0 and "(3 episodes x 4 steps" in out.stdout, out.stderr

@@ -2,43 +2,39 @@
 //! Python client's converter (`python -m stirl.formats`, client-py/src/stirl/formats.py),
 //! which writes the `.npz` the server imports (docs/configuration.md, "Datasets").
 
+use anyhow::Context;
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
 /// The variable naming the Python that runs the converter; `python3` when unset.
 pub const PYTHON_VAR: &str = "STIRL_PYTHON";
 
-/// The converter's `.npz`, in the temp folder; removed when this is dropped.
+/// The converter's `.npz`, in a fresh temp folder that is removed when this is dropped.
+/// Its file name is the one the import goes under, made by `stirl.formats.upload_name`.
 #[derive(Debug)]
 pub struct Converted {
+    dir: PathBuf,
     pub path: PathBuf,
     /// The converter's line about what it read (format, episodes, horizon, width, padding).
     pub summary: String,
 }
 
+impl Converted {
+    /// The file name the import goes under.
+    pub fn file_name(&self) -> String {
+        self.path.file_name().and_then(|f| f.to_str()).unwrap_or_default().to_string()
+    }
+}
+
 impl Drop for Converted {
     fn drop(&mut self) {
-        let _ = std::fs::remove_file(&self.path);
+        let _ = std::fs::remove_dir_all(&self.dir);
     }
 }
 
 /// `$STIRL_PYTHON`, or `python3`.
 pub fn python() -> String {
     std::env::var(PYTHON_VAR).ok().filter(|p| !p.is_empty()).unwrap_or_else(|| "python3".into())
-}
-
-/// The file name the import goes under: the folder's name (its parent's for a Minari
-/// `data` folder) with `.npz`, as `stirl.formats.upload_name` makes it.
-pub fn upload_name(dir: &Path) -> String {
-    let dir = dir.canonicalize().unwrap_or_else(|_| dir.to_path_buf());
-    let name = |p: &Path| p.file_name().and_then(|f| f.to_str()).unwrap_or("dataset").to_string();
-    let own = name(&dir);
-    if own == "data" && dir.join("metadata.json").is_file() {
-        if let Some(parent) = dir.parent() {
-            return format!("{}.npz", name(parent));
-        }
-    }
-    format!("{own}.npz")
 }
 
 fn needs_the_client(dir: &Path, python: &str, why: &str) -> anyhow::Error {
@@ -48,14 +44,15 @@ fn needs_the_client(dir: &Path, python: &str, why: &str) -> anyhow::Error {
     )
 }
 
-/// Runs `PYTHON -m stirl.formats DIR --out TMP [--horizon T]` and hands back the file
-/// it wrote. The converter's own refusal (a truncated short episode, NaN, an unknown
-/// layout, a missing library) comes back as the error, as it printed it.
+/// Runs `PYTHON -m stirl.formats DIR --out TMPDIR [--horizon T]` and hands back the
+/// file it wrote there. The converter's own refusal (a truncated short episode, NaN, an
+/// unknown layout, a missing library) comes back as the error, as it printed it.
 pub fn convert_folder(python: &str, dir: &Path, horizon: Option<u32>) -> anyhow::Result<Converted> {
-    let out = std::env::temp_dir().join(format!("stirl-import-{}-{}.npz", std::process::id(), uuid::Uuid::new_v4().simple()));
-    let mut converted = Converted { path: out, summary: String::new() };
+    let out = std::env::temp_dir().join(format!("stirl-import-{}-{}", std::process::id(), uuid::Uuid::new_v4().simple()));
+    std::fs::create_dir(&out).with_context(|| format!("cannot create {}", out.display()))?;
+    let mut converted = Converted { dir: out, path: PathBuf::new(), summary: String::new() };
     let mut cmd = Command::new(python);
-    cmd.arg("-m").arg("stirl.formats").arg(dir).arg("--out").arg(&converted.path);
+    cmd.arg("-m").arg("stirl.formats").arg(dir).arg("--out").arg(&converted.dir);
     if let Some(t) = horizon {
         cmd.arg("--horizon").arg(t.to_string());
     }
@@ -73,6 +70,8 @@ pub fn convert_folder(python: &str, dir: &Path, horizon: Option<u32>) -> anyhow:
         anyhow::bail!("{message}");
     }
     converted.summary = String::from_utf8_lossy(&output.stdout).trim().to_string();
+    let written = std::fs::read_dir(&converted.dir)?.filter_map(Result::ok).map(|e| e.path()).find(|p| p.extension().is_some_and(|x| x == "npz"));
+    converted.path = written.with_context(|| format!("`{python} -m stirl.formats` wrote no .npz into {}", converted.dir.display()))?;
     Ok(converted)
 }
 
@@ -89,16 +88,5 @@ mod tests {
             dir.path().display()
         );
         assert!(err.starts_with(&want), "{err}");
-    }
-
-    #[test]
-    fn the_upload_name_is_the_dataset_folder_s() {
-        let dir = tempfile::tempdir().unwrap();
-        let data = dir.path().join("pendulum-v0").join("data");
-        std::fs::create_dir_all(&data).unwrap();
-        assert_eq!(upload_name(&data), "data.npz", "a `data` folder without Minari's metadata.json is itself");
-        std::fs::write(data.join("metadata.json"), r#"{"data_format": "hdf5"}"#).unwrap();
-        assert_eq!(upload_name(&data), "pendulum-v0.npz");
-        assert_eq!(upload_name(&dir.path().join("pendulum-v0")), "pendulum-v0.npz");
     }
 }

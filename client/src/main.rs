@@ -364,7 +364,7 @@ async fn run(cli: Cli) -> anyhow::Result<i32> {
                 None
             };
             let (file, file_name) = match &converted {
-                Some(c) => (c.path.clone(), stirl::formats::upload_name(&path)),
+                Some(c) => (c.path.clone(), c.file_name()),
                 None => (path.clone(), path.file_name().and_then(|f| f.to_str()).unwrap_or_default().to_string()),
             };
             let size = std::fs::metadata(&file).with_context(|| format!("cannot read {}", path.display()))?.len();

@@ -14,8 +14,10 @@ actions (the absorbing-state convention of docs/algorithms.md §3); a shorter on
 was truncated is refused, unless `horizon=T` cuts every longer episode to T steps (its
 return then counts the kept steps only).
 
-`python -m stirl.formats PATH [--horizon T] --out FILE.npz` writes that file; the
-`stirl` CLI runs it for a folder. Neither library is needed to import this module."""
+`python -m stirl.formats PATH [--horizon T] --out FILE.npz` writes that file; with
+`--out` an existing folder, it writes `upload_name(PATH)` there. The `stirl` CLI runs it
+that way for a folder, so the name is made here only. Neither library is needed to import
+this module."""
 
 from __future__ import annotations
 
@@ -394,11 +396,17 @@ def main(argv: list[str] | None = None) -> int:
     )
     parser.add_argument("path", type=Path, help="the dataset folder")
     parser.add_argument("--horizon", type=int, default=None, help="cut longer episodes to T steps")
-    parser.add_argument("--out", type=Path, required=True, help="the .npz file to write")
+    parser.add_argument(
+        "--out",
+        type=Path,
+        required=True,
+        help="the .npz file to write, or an existing folder to write <folder name>.npz into",
+    )
     args = parser.parse_args(argv)
     try:
         converted = convert(args.path, args.horizon)
-        args.out.write_bytes(converted.npz_bytes())
+        out = args.out / converted.upload_name if args.out.is_dir() else args.out
+        out.write_bytes(converted.npz_bytes())
     except (InvalidDataset, ImportError, OSError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 1
