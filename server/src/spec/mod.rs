@@ -595,7 +595,8 @@ fn resolve_input_noise(noise: Option<f64>, algorithm: Algorithm) -> Result<f64, 
     if !(std.is_finite() && std >= 0.0) {
         return Err(bad("reward.input_noise", format!("must be a finite number ≥ 0, got {std}")));
     }
-    Ok(std)
+    // -0.0 is off as well; stored as 0.0 so that the echoed spec resolves to the same job.
+    Ok(if std == 0.0 { 0.0 } else { std })
 }
 
 fn background_set(r: &RewardSpec) -> bool {
@@ -962,6 +963,7 @@ mod tests {
         };
         assert_eq!(noise("st-irl", ""), Ok(0.0));
         assert_eq!(noise("maxent-irl", "input_noise = 0.5"), Ok(0.5));
+        assert_eq!(noise("st-irl", "input_noise = -0.0").map(f64::to_bits), Ok(0.0f64.to_bits()), "-0.0 is stored as 0.0");
         assert_eq!(noise("st-irl", "input_noise = -0.1"), Err("reward.input_noise: must be a finite number ≥ 0, got -0.1".into()));
         assert_eq!(
             noise("airl", "input_noise = 0.5"),
