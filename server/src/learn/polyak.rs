@@ -1,31 +1,29 @@
 //! Polyak averaging of target networks: `target ← (1-τ)·target + τ·online`.
 
-use tch::nn::VarStore;
+use crate::nn::flat::FlatParams;
 
-/// Errors when the two stores do not hold the same variables.
+/// Errors when the two buffers do not hold the same variables.
 #[derive(Debug, thiserror::Error)]
-#[error("target network has no variable `{0}` of the online network's shape")]
-pub struct MissingVariable(pub String);
+#[error("the target network's variables differ from the online network's (names or shapes)")]
+pub struct LayoutMismatch;
 
 /// Updates every variable of `target` toward the online variable **of the same
-/// name**. Matching by name, not by position, keeps the update right however the
-/// stores happen to order their variables.
-pub fn polyak_update(target: &VarStore, online: &VarStore, tau: f64) -> Result<(), MissingVariable> {
-    let online = online.variables();
-    let mut target = target.variables();
+/// name**: both buffers are packed by name (`nn::flat`), so one `lerp_` over the
+/// buffers is the per-variable update, however the stores order their variables.
+pub fn polyak_update(target: &FlatParams, online: &FlatParams, tau: f64) -> Result<(), LayoutMismatch> {
+    if !target.same_layout(online) {
+        return Err(LayoutMismatch);
+    }
     tch::no_grad(|| {
-        for (name, src) in &online {
-            let dst = target.get_mut(name).filter(|t| t.size() == src.size()).ok_or_else(|| MissingVariable(name.clone()))?;
-            let _ = dst.lerp_(src, tau);
-        }
-        Ok(())
-    })
+        let _ = target.data().shallow_clone().lerp_(online.data(), tau);
+    });
+    Ok(())
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
-    use tch::{nn::Init, Device};
+    use tch::{nn::Init, nn::VarStore, Device};
 
     #[test]
     fn updates_by_name_not_by_order() {
@@ -37,7 +35,7 @@ mod tests {
         let _ = target.root().var("b", &[1], Init::Const(0.0));
         let _ = target.root().var("a", &[1], Init::Const(0.0));
 
-        polyak_update(&target, &online, 0.1).unwrap();
+        polyak_update(&FlatParams::pack(target.variables()), &FlatParams::pack(online.variables()), 0.1).unwrap();
         let t = target.variables();
         assert!((f64::try_from(&t["a"]).unwrap() - 1.0).abs() < 1e-6);
         assert!((f64::try_from(&t["b"]).unwrap() - 10.0).abs() < 1e-5);
@@ -49,7 +47,7 @@ mod tests {
         let _ = online.root().var("w", &[2], Init::Const(1.0));
         let target = VarStore::new(Device::Cpu);
         let _ = target.root().var("v", &[2], Init::Const(1.0));
-        let err = polyak_update(&target, &online, 0.5).unwrap_err();
-        assert_eq!(err.to_string(), "target network has no variable `w` of the online network's shape");
+        let err = polyak_update(&FlatParams::pack(target.variables()), &FlatParams::pack(online.variables()), 0.5).unwrap_err();
+        assert_eq!(err.to_string(), "the target network's variables differ from the online network's (names or shapes)");
     }
 }

@@ -2,6 +2,7 @@
 //! the optimisers, state dicts to and from safetensors, and why one cannot be loaded.
 
 pub mod checkpoint_error;
+pub mod flat;
 pub mod init;
 pub mod optim;
 pub mod random;

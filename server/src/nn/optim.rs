@@ -5,7 +5,8 @@
 //! can be checkpointed by name next to the weights.
 
 use super::checkpoint_error::CheckpointError;
-use std::collections::{BTreeMap, HashMap};
+use super::flat::FlatParams;
+use std::collections::HashMap;
 use tch::{nn::VarStore, Tensor};
 
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -51,14 +52,6 @@ impl OptimConfig {
     }
 }
 
-struct Slot {
-    param: Tensor,
-    /// Adam's first moment; unused otherwise.
-    exp_avg: Tensor,
-    /// Adam's second moment, RMSProp's square average.
-    exp_avg_sq: Tensor,
-}
-
 /// Copies `saved[prefix.name]` into each named tensor in place (they share storage
 /// with the live variables), checking that every one is there with its shape.
 pub fn copy_named(targets: impl IntoIterator<Item = (String, Tensor)>, saved: &HashMap<String, Tensor>, prefix: &str) -> Result<(), CheckpointError> {
@@ -77,7 +70,11 @@ pub fn copy_named(targets: impl IntoIterator<Item = (String, Tensor)>, saved: &H
 
 pub struct Optimizer {
     config: OptimConfig,
-    slots: BTreeMap<String, Slot>,
+    params: FlatParams,
+    /// Adam's first moment (unused otherwise), laid out like `params`.
+    exp_avg: Tensor,
+    /// Adam's second moment, RMSProp's square average.
+    exp_avg_sq: Tensor,
     steps: u64,
 }
 
@@ -87,82 +84,65 @@ impl Optimizer {
         Self::over(vs.variables(), config)
     }
 
-    /// Optimises the given named tensors (e.g. a lone `log_alpha`).
+    /// Optimises the given named tensors (e.g. a lone `log_alpha`). They are
+    /// packed into one buffer (`nn::flat`), so each step is a few kernels.
     pub fn over(params: impl IntoIterator<Item = (String, Tensor)>, config: OptimConfig) -> Self {
-        let slots = params
-            .into_iter()
-            .map(|(name, param)| {
-                let slot = Slot { exp_avg: param.zeros_like(), exp_avg_sq: param.zeros_like(), param };
-                (name, slot)
-            })
-            .collect();
-        Self { config, slots, steps: 0 }
+        let params = FlatParams::pack(params);
+        let (exp_avg, exp_avg_sq) = (params.data().zeros_like(), params.data().zeros_like());
+        Self { config, params, exp_avg, exp_avg_sq, steps: 0 }
+    }
+
+    /// The parameters, packed (for Polyak averaging and weight clipping).
+    pub fn params(&self) -> &FlatParams {
+        &self.params
     }
 
     /// Backpropagates `loss` into fresh gradients and applies one step.
     pub fn minimize(&mut self, loss: &Tensor) {
-        for slot in self.slots.values_mut() {
-            slot.param.zero_grad();
-        }
+        self.params.zero_grad();
         loss.backward();
         self.step();
     }
 
     fn step(&mut self) {
         self.steps += 1;
-        let c = self.config;
-        let t = self.steps as i32;
-        tch::no_grad(|| {
-            for slot in self.slots.values_mut() {
-                let mut grad = slot.param.grad();
-                if !grad.defined() {
-                    continue;
-                }
-                if c.weight_decay != 0.0 {
-                    grad += &slot.param * c.weight_decay;
-                }
-                let delta = match c.rule {
-                    Rule::Adam { beta1, beta2, eps } => {
-                        // m ← lerp(m, g, 1-β1), v ← lerp(v, g², 1-β2); then the bias-corrected
-                        // step lr/(1-β1^t) · m / (√v/√(1-β2^t) + ε), rearranged to fewer kernels.
-                        let _ = slot.exp_avg.lerp_(&grad, 1.0 - beta1);
-                        let _ = slot.exp_avg_sq.lerp_(&grad.square(), 1.0 - beta2);
-                        let bias2_sqrt = (1.0 - beta2.powi(t)).sqrt();
-                        let denom = slot.exp_avg_sq.sqrt() + eps * bias2_sqrt;
-                        &slot.exp_avg / denom * (-c.lr * bias2_sqrt / (1.0 - beta1.powi(t)))
+        let (c, t) = (self.config, self.steps as i32);
+        let grad = self.params.grad().map(Tensor::shallow_clone);
+        tch::no_grad(|| match grad {
+            Some(grad) => update(c, t, self.params.data(), &grad, &self.exp_avg, &self.exp_avg_sq),
+            // Some parameter got no gradient from this loss: like PyTorch, step only
+            // those that did, one by one. Only the first steps of a job can land here
+            // (afterwards every gradient exists, if only as zeros).
+            None => {
+                for (slot, param) in self.params.slots().iter().zip(self.params.params()) {
+                    let grad = param.grad();
+                    if grad.defined() {
+                        update(c, t, param, &grad, &slot.view_of(&self.exp_avg), &slot.view_of(&self.exp_avg_sq));
                     }
-                    Rule::RmsProp { alpha, eps } => {
-                        let _ = slot.exp_avg_sq.g_mul_scalar_(alpha);
-                        let _ = slot.exp_avg_sq.addcmul_(&(&grad * (1.0 - alpha)), &grad);
-                        &grad / (slot.exp_avg_sq.sqrt() + eps) * (-c.lr)
-                    }
-                    Rule::Sgd => grad * (-c.lr),
-                };
-                let _ = slot.param.g_add_(&delta);
+                }
             }
         });
+    }
+
+    fn moments(&self) -> Vec<(String, Tensor)> {
+        self.params
+            .slots()
+            .iter()
+            .flat_map(|s| [(format!("{}.exp_avg", s.name), s.view_of(&self.exp_avg)), (format!("{}.exp_avg_sq", s.name), s.view_of(&self.exp_avg_sq))])
+            .collect()
     }
 
     /// The optimiser's state, named `<param>.exp_avg` / `<param>.exp_avg_sq`, plus
     /// `step` (the count Adam's bias correction needs), for checkpoints.
     pub fn state(&self) -> Vec<(String, Tensor)> {
-        let mut state: Vec<(String, Tensor)> = self
-            .slots
-            .iter()
-            .flat_map(|(name, s)| [(format!("{name}.exp_avg"), s.exp_avg.shallow_clone()), (format!("{name}.exp_avg_sq"), s.exp_avg_sq.shallow_clone())])
-            .collect();
+        let mut state = self.moments();
         state.push(("step".into(), Tensor::from(self.steps as i64)));
         state
     }
 
     /// Loads what `state` saved under `prefix.` (moments in place, and the step count).
     pub fn load_state(&mut self, saved: &HashMap<String, Tensor>, prefix: &str) -> Result<(), CheckpointError> {
-        let moments: Vec<(String, Tensor)> = self
-            .slots
-            .iter()
-            .flat_map(|(name, s)| [(format!("{name}.exp_avg"), s.exp_avg.shallow_clone()), (format!("{name}.exp_avg_sq"), s.exp_avg_sq.shallow_clone())])
-            .collect();
-        copy_named(moments, saved, prefix)?;
+        copy_named(self.moments(), saved, prefix)?;
         let key = format!("{prefix}.step");
         let step = saved.get(&key).ok_or_else(|| CheckpointError::Missing(key.clone()))?;
         self.steps = i64::try_from(step).map_err(|source| CheckpointError::Tensor { key, source })? as u64;
@@ -172,6 +152,31 @@ impl Optimizer {
     pub fn steps(&self) -> u64 {
         self.steps
     }
+}
+
+/// Step `t` of rule `c.rule` on `param` in place, with its gradient and moments
+/// (all of one shape: one parameter, or a whole packed buffer).
+fn update(c: OptimConfig, t: i32, param: &Tensor, grad: &Tensor, exp_avg: &Tensor, exp_avg_sq: &Tensor) {
+    let (mut param, mut exp_avg, mut exp_avg_sq) = (param.shallow_clone(), exp_avg.shallow_clone(), exp_avg_sq.shallow_clone());
+    let grad = if c.weight_decay != 0.0 { grad + &param * c.weight_decay } else { grad.shallow_clone() };
+    let delta = match c.rule {
+        Rule::Adam { beta1, beta2, eps } => {
+            // m ← lerp(m, g, 1-β1), v ← lerp(v, g², 1-β2); then the bias-corrected
+            // step lr/(1-β1^t) · m / (√v/√(1-β2^t) + ε), rearranged to fewer kernels.
+            let _ = exp_avg.lerp_(&grad, 1.0 - beta1);
+            let _ = exp_avg_sq.lerp_(&grad.square(), 1.0 - beta2);
+            let bias2_sqrt = (1.0 - beta2.powi(t)).sqrt();
+            let denom = exp_avg_sq.sqrt() + eps * bias2_sqrt;
+            &exp_avg / denom * (-c.lr * bias2_sqrt / (1.0 - beta1.powi(t)))
+        }
+        Rule::RmsProp { alpha, eps } => {
+            let _ = exp_avg_sq.g_mul_scalar_(alpha);
+            let _ = exp_avg_sq.addcmul_(&(&grad * (1.0 - alpha)), &grad);
+            &grad / (exp_avg_sq.sqrt() + eps) * (-c.lr)
+        }
+        Rule::Sgd => grad * (-c.lr),
+    };
+    let _ = param.g_add_(&delta);
 }
 
 #[cfg(test)]
