@@ -6,7 +6,7 @@ use super::covariance::{covariance_loss, maxent_loss};
 use super::discriminator::bce_loss;
 use super::nets::{ResNet, RewardNet, RewardShape, OUTPUT_CLAMP};
 use super::obs_norm::{maybe_apply, ObsNorm};
-use super::wasserstein::{clip_weights, critic_loss, gradient_penalty};
+use super::wasserstein::{clip_weights, critic_loss, gradient_penalty, unit_slope_penalty};
 use crate::metrics::timing::timed;
 use crate::nn::checkpoint_error::CheckpointError;
 use crate::nn::optim::{copy_named, OptimConfig, Optimizer, Rule};
@@ -151,7 +151,7 @@ impl IrlTrainer {
             };
             self.critic_opt.minimize(&loss);
             if self.settings.algorithm == Algorithm::StIrl && self.settings.constraint == Constraint::WeightClip {
-                clip_weights(&self.critic_vs, self.settings.critic.clip);
+                clip_weights(self.critic_opt.params(), self.settings.critic.clip);
             }
             last = f64::try_from(&loss).unwrap_or(f64::NAN);
         }
@@ -217,6 +217,9 @@ impl IrlTrainer {
             let r = self.reward.forward(&states);
             background = Some(f64::try_from(r.mean(Kind::Float)).unwrap_or(f64::NAN));
             loss = background_penalty(&r, &caps, b.weight * spread) + &loss;
+            if b.gradient_penalty > 0.0 {
+                loss = unit_slope_penalty(|x| self.reward.forward(x), &states) * (b.gradient_penalty * spread) + &loss;
+            }
             if b.slope > 0.0 {
                 loss = level_penalty(&expert_rewards, b.weight * spread) + &loss;
             }
@@ -371,7 +374,7 @@ mod tests {
             Vec::<f32>::try_from(reward.forward(&probe)).unwrap()
         };
         let plain = fit(None);
-        let held = fit(Some(Background { low: vec![-3.0], high: vec![3.0], weight: 1.0, states: 200, slope: 0.0 }));
+        let held = fit(Some(Background { low: vec![-3.0], high: vec![3.0], weight: 1.0, states: 200, slope: 0.0, gradient_penalty: 0.0 }));
         assert!(plain[2] > plain[0], "without background the tilt runs on past the expert: {plain:?}");
         assert!(held[0] > held[1] + 1.0, "the expert still scores above the agent: {held:?}");
         let gap = held[0] - held[1];

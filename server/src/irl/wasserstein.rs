@@ -5,19 +5,19 @@
 //! W1(ρE, ρθ). The Lipschitz constraint is either weight clipping (ST-IRL-WC) or
 //! a gradient penalty on interpolates (ST-IRL-GP).
 
-use tch::{nn::VarStore, Kind, Tensor};
+use crate::nn::flat::FlatParams;
+use tch::{Kind, Tensor};
 
 /// `L_c(φ)` without the constraint term, from critic scores of both samples.
 pub fn critic_loss(agent_scores: &Tensor, expert_scores: &Tensor) -> Tensor {
     agent_scores.mean(Kind::Float) - expert_scores.mean(Kind::Float)
 }
 
-/// Clamps every critic parameter into `[-clip, clip]` (WGAN's weight clipping).
-pub fn clip_weights(vs: &VarStore, clip: f64) {
+/// Clamps every critic parameter into `[-clip, clip]` (WGAN's weight clipping),
+/// over the critic's packed parameters: one kernel per step.
+pub fn clip_weights(params: &FlatParams, clip: f64) {
     tch::no_grad(|| {
-        for (_, mut p) in vs.variables() {
-            let _ = p.clamp_(-clip, clip);
-        }
+        let _ = params.data().shallow_clone().clamp_(-clip, clip);
     });
 }
 
@@ -25,10 +25,15 @@ pub fn clip_weights(vs: &VarStore, clip: f64) {
 /// `eps` is passed in so that tests can fix it.
 pub fn gradient_penalty(critic: impl Fn(&Tensor) -> Tensor, expert: &Tensor, agent: &Tensor, eps: &Tensor) -> Tensor {
     let eps = eps.view([-1, 1]);
-    let mix: Tensor = &eps * expert + (1.0 - &eps) * agent;
-    let x = mix.detach().set_requires_grad(true);
-    let scores = critic(&x);
-    let grads = Tensor::run_backward(&[scores.sum(Kind::Float)], &[&x], true, true);
+    unit_slope_penalty(critic, &(&eps * expert + (1.0 - &eps) * agent))
+}
+
+/// `mean((‖∇_x f(x)‖₂ - 1)²)` over the rows `x` of `points`, differentiable in
+/// `f`'s parameters (WGAN-GP's term; also the reward's, docs/algorithms.md,
+/// "A gradient penalty on the reward").
+pub fn unit_slope_penalty(f: impl Fn(&Tensor) -> Tensor, points: &Tensor) -> Tensor {
+    let x = points.detach().set_requires_grad(true);
+    let grads = Tensor::run_backward(&[f(&x).sum(Kind::Float)], &[&x], true, true);
     let norm: Tensor = (grads[0].square().sum_dim_intlist(-1, false, Kind::Float) + 1e-12).sqrt();
     (norm - 1.0).square().mean(Kind::Float)
 }
@@ -57,11 +62,20 @@ mod tests {
                 let _ = p.g_mul_scalar_(50.0);
             }
         });
-        clip_weights(&vs, 0.01);
+        clip_weights(&FlatParams::pack(vs.variables()), 0.01);
         for (name, p) in vs.variables() {
             let max = f64::try_from(p.abs().max()).unwrap();
             assert!(max <= 0.01 + 1e-9, "{name}: {max}");
         }
+    }
+
+    #[test]
+    fn unit_slope_penalty_of_a_linear_map_is_its_slope_error_squared() {
+        // f(x) = 3 x0 + 4 x1 has slope 5 everywhere: (5 - 1)² = 16; f = 0.6 x0 + 0.8 x1 has slope 1.
+        let points = Tensor::from_slice(&[0.0f32, 1.0, -2.0, 0.5, 7.0, 3.0]).view([3, 2]);
+        let linear = |w: [f32; 2]| move |x: &Tensor| x.matmul(&Tensor::from_slice(&w));
+        assert!((f64::try_from(unit_slope_penalty(linear([3.0, 4.0]), &points)).unwrap() - 16.0).abs() < 1e-4);
+        assert!(f64::try_from(unit_slope_penalty(linear([0.6, 0.8]), &points)).unwrap() < 1e-8);
     }
 
     #[test]
@@ -106,7 +120,7 @@ mod tests {
         let agent = Tensor::randn([64, 2], (Kind::Float, Device::Cpu)) * 0.1 - 1.0;
         for _ in 0..200 {
             opt.minimize(&critic_loss(&critic.forward(&agent), &critic.forward(&expert)));
-            clip_weights(&vs, 1.0);
+            clip_weights(opt.params(), 1.0);
         }
         let w_est = -f64::try_from(critic_loss(&critic.forward(&agent), &critic.forward(&expert))).unwrap();
         assert!(w_est > 0.5, "W_est = {w_est}");

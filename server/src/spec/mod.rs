@@ -128,6 +128,8 @@ pub struct Background {
     pub states: u32,
     /// How fast the cap falls with the distance to the nearest expert state.
     pub slope: f64,
+    /// Weight of the gradient penalty on the background states; 0: off.
+    pub gradient_penalty: f64,
 }
 
 /// The IRL loop (docs/algorithms.md §4), with f-IRL's defaults.
@@ -561,6 +563,9 @@ fn resolve_background(r: &RewardSpec, algorithm: Algorithm, obs_dim: Option<u32>
         ));
     }
     let (low, high) = (r.background_low.clone(), r.background_high.clone());
+    if low.is_empty() && high.is_empty() && r.gradient_penalty.is_some() {
+        return Err(bad("reward.gradient_penalty", "is taken on background states: set reward.background_low and background_high too"));
+    }
     if low.is_empty() || low.len() != high.len() {
         return Err(bad(
             "reward.background_low",
@@ -582,7 +587,13 @@ fn resolve_background(r: &RewardSpec, algorithm: Algorithm, obs_dim: Option<u32>
     if !(slope.is_finite() && slope >= 0.0) {
         return Err(bad("reward.background_slope", format!("must be a finite number ≥ 0, got {slope}")));
     }
-    Ok(Some(Background { low, high, weight, states: states as u32, slope }))
+    let gradient_penalty = r.gradient_penalty.unwrap_or(0.0);
+    if !(gradient_penalty.is_finite() && gradient_penalty >= 0.0) {
+        return Err(bad("reward.gradient_penalty", format!("must be a finite number ≥ 0, got {gradient_penalty}")));
+    }
+    // -0.0 is off as well; stored as 0.0 so that the echoed spec resolves to the same job.
+    let (slope, gradient_penalty) = (slope + 0.0, gradient_penalty + 0.0);
+    Ok(Some(Background { low, high, weight, states: states as u32, slope, gradient_penalty }))
 }
 
 /// `reward.input_noise`: a finite std ≥ 0, for the algorithms whose reward loss
@@ -605,6 +616,7 @@ fn background_set(r: &RewardSpec) -> bool {
         || r.background_weight.is_some()
         || r.background_states.is_some()
         || r.background_slope.is_some()
+        || r.gradient_penalty.is_some()
 }
 
 /// Background states drawn per reward step, at most: a few times the expert and
@@ -837,6 +849,7 @@ impl From<&ResolvedSpec> for JobSpec {
                         background_weight: bg.map(|b| b.weight),
                         background_states: bg.map(|b| b.states),
                         background_slope: bg.map(|b| b.slope),
+                        gradient_penalty: bg.map(|b| b.gradient_penalty),
                         input_noise: (i.reward_input_noise > 0.0).then_some(i.reward_input_noise),
                     })
                 }
@@ -999,7 +1012,7 @@ mod tests {
         let box4 = "background_low = [0, 0, 0, 0]\nbackground_high = [1, 1, 0, 0]";
         assert_eq!(
             background("st-irl", box4).unwrap(),
-            Some(Background { low: vec![0.0; 4], high: vec![1.0, 1.0, 0.0, 0.0], weight: 1.0, states: 1_000, slope: 0.0 })
+            Some(Background { low: vec![0.0; 4], high: vec![1.0, 1.0, 0.0, 0.0], weight: 1.0, states: 1_000, slope: 0.0, gradient_penalty: 0.0 })
         );
         assert_eq!(
             background("f-irl", &format!("{box4}\nbackground_weight = 5\nbackground_states = 10")).unwrap().map(|b| (b.weight, b.states)),
@@ -1021,6 +1034,12 @@ mod tests {
         assert_eq!(err("st-irl", &format!("{box4}\nbackground_states = 100001")), "reward.background_states: 100001 is above the limit of 100000");
         assert_eq!(background("st-irl", &format!("{box4}\nbackground_slope = 3")).unwrap().map(|b| b.slope), Some(3.0));
         assert_eq!(err("st-irl", &format!("{box4}\nbackground_slope = -1")), "reward.background_slope: must be a finite number ≥ 0, got -1");
+        assert_eq!(background("st-irl", &format!("{box4}\ngradient_penalty = 10")).unwrap().map(|b| b.gradient_penalty), Some(10.0));
+        assert_eq!(err("st-irl", &format!("{box4}\ngradient_penalty = nan")), "reward.gradient_penalty: must be a finite number ≥ 0, got NaN");
+        assert_eq!(
+            err("st-irl", "gradient_penalty = 10"),
+            "reward.gradient_penalty: is taken on background states: set reward.background_low and background_high too"
+        );
         assert_eq!(err("gail", box4), "reward.background_low: does not apply to gail; only st-irl and f-irl (the covariance reward loss) take it");
         let transfer = resolve_offline(&spec(&format!("kind = \"rl\"\nenv = \"stirl/PointMazeIV-v0\"\n[reward]\ncheckpoint = \"j-1\"\n{box4}")));
         assert!(transfer.unwrap_err().to_string().starts_with("reward.background_low: only applies to irl jobs"));

@@ -93,6 +93,7 @@ mod spec_fuzz {
         ("reward", "background_states", Ty::U32),
         ("reward", "input_noise", Ty::F64),
         ("reward", "background_slope", Ty::F64),
+        ("reward", "gradient_penalty", Ty::F64),
         ("collect", "job", Ty::Text),
         ("collect", "checkpoint", Ty::Text),
         ("collect", "episodes", Ty::U32),
