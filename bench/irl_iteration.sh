@@ -11,11 +11,13 @@
 # (bench/sb3_sac_steps.py, 1 torch thread). The expert dataset is 1 trajectory of
 # 1 000 Hopper-v5 states under uniform random actions (reset when the env
 # terminates), imported with `stirl datasets import`: timing does not depend on
-# the expert's quality. Needs .bench-venv (bench/setup_venv.sh; run here when missing).
+# the expert's quality. Needs the SB3 venv ($BENCH_VENV, default .bench-venv; bench/setup_venv.sh).
 set -euo pipefail
 
 root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 cd "$root"
+# The SB3 venv: bench/setup_venv.sh makes it at $BENCH_VENV, default .bench-venv.
+venv="${BENCH_VENV:-$root/.bench-venv}"
 
 iterations=3
 sb3_steps=3000
@@ -100,7 +102,7 @@ fi
 echo "stirl run: $(( $(date +%s) - start )) s wall in all (job start, $iterations iterations, final eval)"
 metrics="$(ls "$tmp"/data/runs/*/metrics.jsonl | head -1)"
 
-sb3_line="$(.bench-venv/bin/python bench/sb3_sac_steps.py --steps "$sb3_steps" --threads 1)"
+sb3_line="$("$venv/bin/python" bench/sb3_sac_steps.py --steps "$sb3_steps" --threads 1)"
 sb3="$(sed -n 's/.*seconds_per_1000_steps=\([0-9.]*\).*/\1/p' <<<"$sb3_line")"
 echo "$sb3_line"
 python3 bench/irl_times.py "$metrics" "$sb3"

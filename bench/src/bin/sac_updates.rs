@@ -1,6 +1,6 @@
 //! Benchmark (a): SAC learner updates per second at Hopper-v5 shapes.
 //!
-//! Mirrors `bench/sb3_sac_updates.py`: obs 11, act 3, hidden 256-256, batch 256,
+//! Mirrors `bench/sb3_sac_updates.py`: obs 11, act 3, hidden 256-256, batch 256 (`--batch`),
 //! lr 3e-4, γ 0.99, τ 0.005, automatic α from 1.0 toward entropy -3. The replay
 //! ring (capacity 1e6) holds 10 000 random transitions; each timed update samples
 //! its own minibatch from it, as SB3's `train` does, then runs [`Sac::update`].
@@ -16,7 +16,6 @@ use tch::Device;
 
 const OBS_DIM: usize = 11;
 const ACT_DIM: usize = 3;
-const BATCH: usize = 256;
 const CAPACITY: usize = 1_000_000;
 const TRANSITIONS: usize = 10_000;
 
@@ -32,6 +31,9 @@ struct Args {
     /// libtorch intra-op threads; libtorch's default when left out.
     #[arg(long)]
     threads: Option<i32>,
+    /// Minibatch size of each update.
+    #[arg(long, default_value_t = 256)]
+    batch: usize,
     /// Seed of the replay contents, the minibatch draws and libtorch.
     #[arg(long, default_value_t = 0)]
     seed: u64,
@@ -67,7 +69,7 @@ fn main() {
     let mut sac = Sac::new(config, OBS_DIM as i64, ACT_DIM as i64, Device::Cpu);
 
     let mut step = |rng: &mut StdRng| {
-        let batch = ring.sample(BATCH, rng);
+        let batch = ring.sample(args.batch, rng);
         let rewards = batch.rewards.shallow_clone();
         sac.update(&batch, &rewards, rng)
     };
@@ -84,5 +86,12 @@ fn main() {
     if let Some(l) = last {
         assert!(l.qf.is_finite() && l.actor.is_finite(), "non-finite losses: {l:?}");
     }
-    println!("stirl updates_per_s={:.1} updates={} seconds={:.3} threads={}", args.updates as f64 / seconds, args.updates, seconds, tch::get_num_threads());
+    println!(
+        "stirl updates_per_s={:.1} updates={} seconds={:.3} threads={} batch={}",
+        args.updates as f64 / seconds,
+        args.updates,
+        seconds,
+        tch::get_num_threads(),
+        args.batch
+    );
 }
