@@ -4,7 +4,7 @@ time, finishes with every IRL iteration and evaluation logged exactly once, and
 still learns. The pipeline is a user's: the shipped demonstration
 (examples/demo/point_maze_expert.npz, one trajectory of the scripted waypoint
 expert, with its return) imported with `stirl datasets import`, then ST-IRL-WC as
-examples/irl/point_maze_st_irl.toml as it is (150 iterations, seed 0), 2 workers.
+examples/irl/point_maze_st_irl.toml as it is (100 iterations, seed 0), 2 workers.
 The bar (docs/algorithms.md §7: PointMaze returns are negative, so the normalized
 score is its "eval ratio"): the job's best checkpoint re-evaluated deterministically
 on 10 seeds it never saw (tests/point_maze_eval.py) has a normalized score >= 0.8

@@ -1,5 +1,5 @@
 """`stirl demo` (the embedded PointMaze reward-transfer demo, `stirl study` with one
-seed) at a smoke budget, as a real process: exit 0, the table with one row and a
+seed and no true-reward SAC) at a smoke budget, as a real process: exit 0, the table with one row and a
 verdict per variant, the grid picture, the JSON report and the CSV, the shipped
 dataset imported once. Then, into the same data folder, a run
 interrupted with SIGINT (its jobs cancelled, a clean exit) and a fresh run that
@@ -49,13 +49,15 @@ def check_output(done: subprocess.CompletedProcess, out: Path) -> dict:
     [(i, picture)] = [(i, m.group(1)) for i, line in enumerate(lines) if (m := re.match(r"picture\s+(\S+\.png)$", line))]
     assert i > header + 2 + len(VARIANTS), "the picture comes after the table"
     assert Path(picture) == out / "trajectories.png" and png_size(Path(picture)) == GRID_PNG, picture
+    assert "TRUE-REWARD SAC was not run (`stirl demo --with-true-reward` or `stirl study` runs it)" in lines, done.stdout
 
     report = json.loads((out / "report.json").read_text())
     [rows] = report["per_seed"]
     assert [r["env"] for r in rows] == VARIANTS and [s["env"] for s in report["summary"]] == VARIANTS
     for row in rows:
-        for side in ("transfer", "true_reward", "random"):
+        for side in ("transfer", "random"):
             assert row[side]["state"] == "succeeded" and math.isfinite(row[side]["mean_return"]), row
+        assert row["true_reward"] is None, row
         assert row["random"]["success_rate"] < 0.2, row
     for s in report["summary"]:
         assert s["transfer"]["success"]["n"] == 1 and s["transferred"] == (s["transfer"]["success"]["mean"] >= 0.8), s

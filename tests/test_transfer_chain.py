@@ -1,21 +1,21 @@
-"""The whole reward-transfer chain as a user runs it, in CI: the shipped expert
-trajectory (examples/demo/point_maze_expert.npz, the scripted waypoint expert) →
-ST-IRL on stirl/PointMaze-v0 → SAC from scratch on the frozen learned reward in
-stirl/PointMazeII-v0, whose inner wall moved up to h = 2/3, beside SAC on the true
-reward and a random policy. It runs `stirl study` as a real process (embedded
-server, 2 worker processes) with one seed and that one variant.
+"""The whole reward-transfer chain as a user runs it: the shipped expert trajectory
+(examples/demo/point_maze_expert.npz, the scripted waypoint expert) → ST-IRL on
+stirl/PointMaze-v0 → SAC from scratch on the frozen learned reward in
+stirl/PointMazeII-v0, whose inner wall moved up to h = 2/3, beside a random policy. It
+runs `stirl study --skip-true-reward` as a real process (embedded server, 2 worker
+processes) with one seed and that one variant.
 
-A slow check (`scripts/test.sh --slow -k chain`) until it is measured to pass
-reliably: on 2026-12-17 the same reward transfer passed in II once and failed in
-I, III, IV and V (docs/measurements.md, "PointMaze transfer"), so it does not
-yet hold CI to its bar.
+A slow check until it is measured to pass reliably: on 2026-12-21 transfer jobs on
+rewards of this recipe succeeded in 3 of 4 runs at this budget
+(docs/measurements.md, "Five seeds of ST-IRL, and the transfer learner's reward
+scale"), too few for a CI check that may fail about once in 100 runs.
 
 Budget and seed: seed 0; ST-IRL `IRL_ITERATIONS` iterations of 500 SAC steps
-(examples/demo/point_maze_st_irl.toml otherwise); each transfer learner
+(examples/demo/point_maze_st_irl.toml otherwise); the transfer learner
 `TRANSFER_STEPS` env steps (examples/demo/point_maze_transfer.toml otherwise).
 Bars, on each job's final deterministic evaluation (10 episodes): the transfer
 policy ends in the goal disc in >= 80 % of the episodes, the random policy in
-< 20 %. docs/measurements.md has the repeated runs behind the budget."""
+< 20 %."""
 
 from __future__ import annotations
 
@@ -26,18 +26,18 @@ import pytest
 from conftest import study_report
 
 VARIANT = "stirl/PointMazeII-v0"
-IRL_ITERATIONS = 150
-TRANSFER_STEPS = 20_000
+IRL_ITERATIONS = 100
+TRANSFER_STEPS = 30_000
 TRANSFER_BAR = 0.8
 RANDOM_BAR = 0.2
 
 
 @pytest.mark.slow
 def test_a_reward_learned_on_the_original_maze_transfers_to_a_moved_wall(tmp_path):
-    args = ("--seeds", "1", "--variants", VARIANT, "--irl-iterations", str(IRL_ITERATIONS), "--transfer-steps", str(TRANSFER_STEPS))
+    args = ("--seeds", "1", "--variants", VARIANT, "--irl-iterations", str(IRL_ITERATIONS), "--transfer-steps", str(TRANSFER_STEPS), "--skip-true-reward")
     report = study_report(tmp_path, *args, timeout=1500)
     [[row]] = report["per_seed"]
-    print(json.dumps({"transfer": row["transfer"], "true_reward": row["true_reward"], "random": row["random"]}))
+    print(json.dumps({"transfer": row["transfer"], "random": row["random"]}))
     assert row["env"] == VARIANT
     assert row["random"]["success_rate"] < RANDOM_BAR, row
     assert row["transfer"]["success_rate"] >= TRANSFER_BAR, row

@@ -12,7 +12,7 @@ use stirl_proto::v1::*;
 
 /// `stirl demo`'s budget (docs/algorithms.md, "The transfer study").
 const DEMO_IRL_ITERATIONS: u32 = 100;
-const DEMO_TRANSFER_STEPS: u64 = 10_000;
+const DEMO_TRANSFER_STEPS: u64 = 30_000;
 
 /// The flags `stirl demo` and `stirl study` share.
 #[derive(Debug, Clone, clap::Args)]
@@ -49,20 +49,24 @@ enum Cmd {
         data_dir: PathBuf,
     },
     /// The embedded PointMaze reward-transfer demo: `stirl study` with one seed
-    /// (ST-IRL on the shipped expert trajectory, then SAC on the learned reward in
-    /// the five maze variants beside SAC on the true reward and a random policy).
+    /// and without the true-reward SAC (ST-IRL on the shipped expert trajectory,
+    /// then SAC on the learned reward in the five maze variants beside a random policy).
     Demo {
         #[command(flatten)]
         study: StudyArgs,
         /// Seeds (each an ST-IRL job and its transfer jobs).
         #[arg(long, default_value_t = 1)]
         seeds: u32,
-        /// ST-IRL iterations; fewer than the study's 150, to fit 10 minutes on 2 cores.
+        /// ST-IRL iterations.
         #[arg(long, default_value_t = DEMO_IRL_ITERATIONS)]
         irl_iterations: u32,
-        /// Env steps of each transfer-phase learner; fewer than the study's 20 000.
+        /// Env steps of each transfer-phase learner.
         #[arg(long, default_value_t = DEMO_TRANSFER_STEPS)]
         transfer_steps: u64,
+        /// Also train SAC on the true reward in each variant, as the study does
+        /// (about twice the transfer phase's time).
+        #[arg(long)]
+        with_true_reward: bool,
         /// Its own folder (not STIRL_DATA_DIR): an earlier demo's jobs may stay in it.
         #[arg(long, default_value = "./stirl-demo")]
         data_dir: PathBuf,
@@ -83,6 +87,9 @@ enum Cmd {
         /// Env steps of each transfer-phase learner (default: examples/demo/point_maze_transfer.toml's).
         #[arg(long)]
         transfer_steps: Option<u64>,
+        /// Leave out SAC on the true reward (the transfer policy and the random policy only).
+        #[arg(long)]
+        skip_true_reward: bool,
         /// Its own folder (not STIRL_DATA_DIR): an earlier study's jobs may stay in it.
         #[arg(long, default_value = "./stirl-study")]
         data_dir: PathBuf,
@@ -258,10 +265,25 @@ fn exit_quietly_on_a_closed_pipe() {
     }));
 }
 
+/// What `stirl demo` and `stirl study` differ in: their budgets and references.
+struct StudyBudget {
+    seeds: u32,
+    irl_iterations: Option<u32>,
+    transfer_steps: Option<u64>,
+    true_reward: bool,
+}
+
 /// `stirl demo` and `stirl study`: the same run, with their own budgets.
-async fn run_study(study: StudyArgs, seeds: u32, irl_iterations: Option<u32>, transfer_steps: Option<u64>, data_dir: &std::path::Path) -> anyhow::Result<i32> {
+async fn run_study(study: StudyArgs, b: StudyBudget, data_dir: &std::path::Path) -> anyhow::Result<i32> {
     let output_dir = study.output_dir.unwrap_or_else(|| data_dir.join("report"));
-    let opt = stirl::study::Options { seeds, irl_iterations, transfer_steps, variants: study.variants, output_dir: &output_dir };
+    let opt = stirl::study::Options {
+        seeds: b.seeds,
+        irl_iterations: b.irl_iterations,
+        transfer_steps: b.transfer_steps,
+        variants: study.variants,
+        true_reward: b.true_reward,
+        output_dir: &output_dir,
+    };
     stirl::study::run(data_dir, &study.local, opt).await
 }
 
@@ -282,10 +304,13 @@ async fn run(cli: Cli) -> anyhow::Result<i32> {
             Ok(0)
         }
         Cmd::Run { spec, local, data_dir } => run_embedded(&spec, &local, &data_dir).await,
-        Cmd::Demo { study, seeds, irl_iterations, transfer_steps, data_dir } => {
-            run_study(study, seeds, Some(irl_iterations), Some(transfer_steps), &data_dir).await
+        Cmd::Demo { study, seeds, irl_iterations, transfer_steps, with_true_reward, data_dir } => {
+            let budget = StudyBudget { seeds, irl_iterations: Some(irl_iterations), transfer_steps: Some(transfer_steps), true_reward: with_true_reward };
+            run_study(study, budget, &data_dir).await
         }
-        Cmd::Study { study, seeds, irl_iterations, transfer_steps, data_dir } => run_study(study, seeds, irl_iterations, transfer_steps, &data_dir).await,
+        Cmd::Study { study, seeds, irl_iterations, transfer_steps, skip_true_reward, data_dir } => {
+            run_study(study, StudyBudget { seeds, irl_iterations, transfer_steps, true_reward: !skip_true_reward }, &data_dir).await
+        }
         Cmd::Submit { spec, watch } => {
             let spec = read_spec(&spec)?;
             let mut client = connect(&cli.conn).await?;

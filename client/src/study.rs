@@ -42,6 +42,9 @@ pub struct Options<'a> {
     pub irl_iterations: Option<u32>,
     pub transfer_steps: Option<u64>,
     pub variants: Vec<String>,
+    /// Also train SAC on the true reward in each variant (`stirl demo` leaves it
+    /// out to fit its time budget).
+    pub true_reward: bool,
     pub output_dir: &'a Path,
 }
 
@@ -101,7 +104,7 @@ pub fn summarise(per_seed: &[Vec<Row>]) -> Vec<Summary> {
             Summary {
                 env: first[v].env.clone(),
                 transfer,
-                true_reward: Stat::of(rows.clone().map(|r| &r.true_reward)),
+                true_reward: Stat::of(rows.clone().filter_map(|r| r.true_reward.as_ref())),
                 random: Stat::of(rows.map(|r| &r.random)),
                 transferred,
             }
@@ -123,13 +126,19 @@ pub fn irl_spec(dataset: &str, seed: u32, iterations: Option<u32>) -> anyhow::Re
 
 /// The transfer phase's jobs of seed `seed` for every variant: `stirl transfer`'s
 /// plans from the base spec, on the reward of irl job `reward`.
-pub fn transfer_plans(reward: &str, seed: u32, steps: Option<u64>, variants: &[String]) -> anyhow::Result<Vec<transfer::EnvJobs>> {
+pub fn transfer_plans(reward: &str, seed: u32, steps: Option<u64>, variants: &[String], true_reward: bool) -> anyhow::Result<Vec<transfer::EnvJobs>> {
     let mut base = stirl_server::spec::parse_toml(TRANSFER_SPEC).map_err(|e| anyhow::anyhow!("examples/demo/point_maze_transfer.toml: {e}"))?;
     base.seed = Some(seed as u64);
     if steps.is_some() {
         base.total_env_steps = steps;
     }
-    variants.iter().map(|env| transfer::plan(&base, reward, env)).collect()
+    variants
+        .iter()
+        .map(|env| {
+            let p = transfer::plan(&base, reward, env)?;
+            Ok(if true_reward { p } else { p.without_true_reward() })
+        })
+        .collect()
 }
 
 /// Refuses bad options before anything starts: the seed count, the variants,
@@ -142,7 +151,7 @@ pub fn check(opt: &Options<'_>) -> anyhow::Result<()> {
         anyhow::ensure!(VARIANTS.contains(&v.as_str()), "--variants: unknown PointMaze variant `{v}`; expected one of {}", VARIANTS.join(", "));
     }
     let mut specs = vec![irl_spec("d-check", 0, opt.irl_iterations)?];
-    specs.extend(transfer_plans("j-check", 0, opt.transfer_steps, &opt.variants)?.into_iter().map(|p| p.transfer));
+    specs.extend(transfer_plans("j-check", 0, opt.transfer_steps, &opt.variants, false)?.into_iter().map(|p| p.transfer));
     for spec in &specs {
         stirl_server::spec::resolve(spec, None).map_err(|e| anyhow::anyhow!("invalid budget: {e}"))?;
     }
@@ -199,10 +208,16 @@ async fn phases(client: &mut Client, opt: &Options<'_>) -> anyhow::Result<Report
     t.import_s = lap(&mut clock);
     let irl_jobs = learn_rewards(client, &dataset, opt).await?;
     t.irl_s = lap(&mut clock);
-    let plans = (0..opt.seeds).map(|s| transfer_plans(&irl_jobs[s as usize].id, s, opt.transfer_steps, &opt.variants)).collect::<anyhow::Result<Vec<_>>>()?;
+    let plans = (0..opt.seeds)
+        .map(|s| transfer_plans(&irl_jobs[s as usize].id, s, opt.transfer_steps, &opt.variants, opt.true_reward))
+        .collect::<anyhow::Result<Vec<_>>>()?;
     let transfer_steps = plans[0][0].transfer.total_env_steps.unwrap_or_default();
-    let learners = 2 * plans.iter().map(Vec::len).sum::<usize>();
-    eprintln!("3/4 transfer: SAC from scratch on each seed's learned reward in {} variants, beside SAC on the true reward and a random policy ({transfer_steps} env steps per learner, {learners} learners at once) ...", opt.variants.len());
+    let learners = (1 + usize::from(opt.true_reward)) * plans.iter().map(Vec::len).sum::<usize>();
+    let references = if opt.true_reward { "beside SAC on the true reward and a random policy" } else { "beside a random policy (no true-reward SAC)" };
+    eprintln!(
+        "3/4 transfer: SAC from scratch on each seed's learned reward in {} variants, {references} ({transfer_steps} env steps per learner, {learners} learners) ...",
+        opt.variants.len()
+    );
     let flat: Vec<transfer::EnvJobs> = plans.iter().flatten().cloned().collect();
     let transferred = transfer::run(client, &flat).await?;
     let per_seed: Vec<Vec<Row>> = transferred.rows.chunks(opt.variants.len()).map(<[Row]>::to_vec).collect();
@@ -369,6 +384,9 @@ fn closing(report: &Report, json: &Path) -> String {
     );
     out += &format!("in {total:.0} s: import {:.0} s, ST-IRL {:.0} s, transfer {:.0} s, pictures {:.0} s\n", t.import_s, t.irl_s, t.transfer_s, t.pictures_s);
     out += &table(&report.summary, report.seeds);
+    if report.per_seed.iter().flatten().all(|row| row.true_reward.is_none()) {
+        out += "TRUE-REWARD SAC was not run (`stirl demo --with-true-reward` or `stirl study` runs it)\n";
+    }
     out += &format!("\nreport   {}\ntable    {}\npicture  {}\n", json.display(), report.csv.display(), report.picture.display());
     out
 }
@@ -383,6 +401,7 @@ mod tests {
             irl_iterations: None,
             transfer_steps: None,
             variants: variants.iter().map(|v| v.to_string()).collect(),
+            true_reward: true,
             output_dir: Path::new("/nonexistent"),
         }
     }
@@ -409,15 +428,17 @@ mod tests {
         assert_eq!((r.env.as_str(), irl.dataset.as_deref(), r.seed), (SOURCE_ENV, Some("d-1"), 3));
         assert_eq!(irl.irl.unwrap().iterations, Some(2));
         let variants: Vec<String> = VARIANTS.iter().map(|v| v.to_string()).collect();
-        let plans = transfer_plans("j-1", 3, Some(1500), &variants).unwrap();
+        let plans = transfer_plans("j-1", 3, Some(1500), &variants, true).unwrap();
         assert_eq!(plans.iter().map(|p| p.env.as_str()).collect::<Vec<_>>(), VARIANTS);
         for p in &plans {
             assert_eq!(p.transfer.reward.as_ref().and_then(|r| r.checkpoint.as_deref()), Some("j-1"));
-            for spec in [&p.transfer, &p.true_reward, &p.random] {
+            let true_reward = p.true_reward.as_ref().unwrap();
+            for spec in [&p.transfer, true_reward, &p.random] {
                 assert_eq!(stirl_server::spec::resolve(spec, None).unwrap().seed, 3);
             }
-            assert_eq!((p.transfer.total_env_steps, p.true_reward.total_env_steps), (Some(1500), Some(1500)));
+            assert_eq!((p.transfer.total_env_steps, true_reward.total_env_steps), (Some(1500), Some(1500)));
         }
+        assert!(transfer_plans("j-1", 3, None, &variants, false).unwrap().iter().all(|p| p.true_reward.is_none()));
     }
 
     #[test]
@@ -439,7 +460,8 @@ mod tests {
 
     #[test]
     fn the_summary_averages_seeds_per_variant_and_says_whether_it_transferred() {
-        let row = |env: &str, t: f64, s: f64| Row { env: env.into(), transfer: outcome(t, -20.0), true_reward: outcome(s, -30.0), random: outcome(0.0, -80.0) };
+        let row =
+            |env: &str, t: f64, s: f64| Row { env: env.into(), transfer: outcome(t, -20.0), true_reward: Some(outcome(s, -30.0)), random: outcome(0.0, -80.0) };
         let per_seed = vec![
             vec![row("stirl/PointMazeI-v0", 1.0, 0.0), row("stirl/PointMazeIV-v0", 0.0, 0.0)],
             vec![row("stirl/PointMazeI-v0", 0.8, 0.2), row("stirl/PointMazeIV-v0", 0.4, 0.0)],

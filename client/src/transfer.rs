@@ -16,13 +16,33 @@ use stirl_server::store::checkpoint::Manifest;
 /// The default base spec: the PointMaze transfer example.
 pub const DEFAULT_BASE: &str = include_str!("../../examples/transfer/point_maze_iv.toml");
 
-/// The three jobs submitted for one target env.
+/// The jobs submitted for one target env: the transfer job and the two references.
 #[derive(Debug, Clone, PartialEq)]
 pub struct EnvJobs {
     pub env: String,
     pub transfer: JobSpec,
-    pub true_reward: JobSpec,
+    /// `None` when the caller leaves the true-reward reference out (`stirl demo`).
+    pub true_reward: Option<JobSpec>,
     pub random: JobSpec,
+}
+
+impl EnvJobs {
+    /// The same plan without SAC on the true reward.
+    pub fn without_true_reward(self) -> Self {
+        Self { true_reward: None, ..self }
+    }
+
+    fn specs(&self) -> impl Iterator<Item = &JobSpec> {
+        std::iter::once(&self.transfer).chain(&self.true_reward).chain([&self.random])
+    }
+}
+
+/// The ids of one env's jobs, as [`EnvJobs`] names them.
+#[derive(Debug, Clone, PartialEq)]
+pub struct EnvIds {
+    pub transfer: String,
+    pub true_reward: Option<String>,
+    pub random: String,
 }
 
 /// An env id without its namespace: `stirl/PointMazeIV-v0` → `PointMazeIV-v0`.
@@ -50,15 +70,16 @@ pub fn plan(base: &JobSpec, reward: &str, env: &str) -> anyhow::Result<EnvJobs> 
         collect: Some(CollectSpec { random: Some(true), episodes: Some(episodes), ..Default::default() }),
         ..Default::default()
     };
-    Ok(EnvJobs { env: env.to_string(), transfer, true_reward, random })
+    Ok(EnvJobs { env: env.to_string(), transfer, true_reward: Some(true_reward), random })
 }
 
-/// One row of the report: (return, success rate) of each of the three.
+/// One row of the report: (return, success rate) of the transfer job and each reference.
 #[derive(Debug, Clone, PartialEq, serde::Serialize)]
 pub struct Row {
     pub env: String,
     pub transfer: Outcome,
-    pub true_reward: Outcome,
+    /// `None` when the true-reward reference was not run.
+    pub true_reward: Option<Outcome>,
     pub random: Outcome,
 }
 
@@ -71,11 +92,11 @@ pub struct Outcome {
 }
 
 /// Submits every job; returns the ids per env, in `plans` order.
-pub async fn submit(client: &mut Client, plans: &[EnvJobs]) -> anyhow::Result<Vec<[String; 3]>> {
+pub async fn submit(client: &mut Client, plans: &[EnvJobs]) -> anyhow::Result<Vec<EnvIds>> {
     let mut ids = Vec::new();
     for p in plans {
-        let mut three = Vec::new();
-        for spec in [&p.transfer, &p.true_reward, &p.random] {
+        let mut submitted = Vec::new();
+        for spec in p.specs() {
             let job = client
                 .submit_job(SubmitJobRequest { spec: Some(spec.clone()) })
                 .await
@@ -83,9 +104,13 @@ pub async fn submit(client: &mut Client, plans: &[EnvJobs]) -> anyhow::Result<Ve
                 .into_inner()
                 .job
                 .ok_or_else(|| anyhow::anyhow!("server returned no job"))?;
-            three.push(job.id);
+            submitted.push(job.id);
         }
-        ids.push(three.try_into().expect("three jobs"));
+        let mut submitted = submitted.into_iter();
+        let mut next = || submitted.next().expect("one id per spec");
+        let transfer = next();
+        let true_reward = p.true_reward.as_ref().map(|_| next());
+        ids.push(EnvIds { transfer, true_reward, random: next() });
     }
     Ok(ids)
 }
@@ -151,10 +176,11 @@ pub async fn check_reward_family(client: &mut Client, reward: &str, plans: &[Env
 /// and reports on them.
 pub async fn run(client: &mut Client, plans: &[EnvJobs]) -> anyhow::Result<Report> {
     let ids = submit(client, plans).await?;
-    for (p, [t, s, r]) in plans.iter().zip(&ids) {
-        eprintln!("{}: transfer {t}, true-reward SAC {s}, random {r}", p.env);
+    for (p, id) in plans.iter().zip(&ids) {
+        let reference = id.true_reward.as_deref().map(|s| format!("true-reward SAC {s}")).unwrap_or_else(|| "no true-reward SAC".into());
+        eprintln!("{}: transfer {}, {reference}, random {}", p.env, id.transfer, id.random);
     }
-    let all: Vec<String> = ids.iter().flatten().cloned().collect();
+    let all: Vec<String> = ids.iter().flat_map(|id| std::iter::once(&id.transfer).chain(&id.true_reward).chain([&id.random])).cloned().collect();
     let jobs = wait_all(client, &all, "transfer").await?;
     let rows = report(client, plans, &ids, &jobs).await?;
     Ok(Report { rows, all_succeeded: jobs.values().all(|j| state_name(j) == "succeeded") })
@@ -184,20 +210,21 @@ async fn random_outcome(client: &mut Client, job: &Job) -> anyhow::Result<Outcom
 }
 
 /// The report rows, in `plans` order.
-pub async fn report(client: &mut Client, plans: &[EnvJobs], ids: &[[String; 3]], jobs: &HashMap<String, Job>) -> anyhow::Result<Vec<Row>> {
+pub async fn report(client: &mut Client, plans: &[EnvJobs], ids: &[EnvIds], jobs: &HashMap<String, Job>) -> anyhow::Result<Vec<Row>> {
     let mut rows = Vec::new();
-    for (p, [t, s, r]) in plans.iter().zip(ids) {
+    for (p, id) in plans.iter().zip(ids) {
         rows.push(Row {
             env: p.env.clone(),
-            transfer: learner_outcome(&jobs[t]),
-            true_reward: learner_outcome(&jobs[s]),
-            random: random_outcome(client, &jobs[r]).await?,
+            transfer: learner_outcome(&jobs[&id.transfer]),
+            true_reward: id.true_reward.as_ref().map(|s| learner_outcome(&jobs[s])),
+            random: random_outcome(client, &jobs[&id.random]).await?,
         });
     }
     Ok(rows)
 }
 
-fn cell(o: &Outcome) -> String {
+fn cell(o: Option<&Outcome>) -> String {
+    let Some(o) = o else { return format!("{:>15}", "not run") };
     let ret = o.mean_return.map(|r| format!("{r:.1}")).unwrap_or_else(|| "-".into());
     let success = o.success_rate.map(|s| format!("{:.0} %", 100.0 * s)).unwrap_or_else(|| "-".into());
     let failed = if o.state == "succeeded" { "" } else { " (!)" };
@@ -211,7 +238,7 @@ pub fn table(rows: &[Row]) -> String {
     let mut out = format!("{:<env_w$}  {:>15}  {:>15}  {:>15}\n", "ENV", "TRANSFER", "TRUE-REWARD SAC", "RANDOM");
     out += &format!("{:<env_w$}  {:>15}  {:>15}  {:>15}\n", "", "return success", "return success", "return success");
     for r in rows {
-        out += &format!("{:<env_w$}  {:>15}  {:>15}  {:>15}\n", r.env, cell(&r.transfer), cell(&r.true_reward), cell(&r.random));
+        out += &format!("{:<env_w$}  {:>15}  {:>15}  {:>15}\n", r.env, cell(Some(&r.transfer)), cell(r.true_reward.as_ref()), cell(Some(&r.random)));
     }
     out
 }
@@ -226,16 +253,19 @@ mod tests {
         let p = plan(&base, "j-abc", "stirl/PointMazeII-v0").unwrap();
         assert_eq!(p.transfer.env, "stirl/PointMazeII-v0");
         assert_eq!(p.transfer.reward.as_ref().and_then(|r| r.checkpoint.as_deref()), Some("j-abc"));
-        assert_eq!(p.true_reward.reward, None);
-        assert_eq!(JobSpec { reward: None, name: None, ..p.transfer.clone() }, JobSpec { name: None, ..p.true_reward.clone() });
-        assert_eq!((p.transfer.name.as_deref(), p.true_reward.name.as_deref()), (Some("transfer-PointMazeII-v0"), Some("true-reward-PointMazeII-v0")));
+        let true_reward = p.true_reward.clone().unwrap();
+        assert_eq!(true_reward.reward, None);
+        assert_eq!(JobSpec { reward: None, name: None, ..p.transfer.clone() }, JobSpec { name: None, ..true_reward.clone() });
+        assert_eq!((p.transfer.name.as_deref(), true_reward.name.as_deref()), (Some("transfer-PointMazeII-v0"), Some("true-reward-PointMazeII-v0")));
         assert_eq!(p.random.kind, "collect");
         assert_eq!(p.random.collect.as_ref().and_then(|c| c.random), Some(true));
         assert_eq!(p.random.collect.as_ref().and_then(|c| c.episodes), Some(10));
         // Every planned spec passes the server's own validation.
-        for spec in [&p.transfer, &p.true_reward, &p.random] {
+        for spec in p.specs() {
             stirl_server::spec::resolve(spec, None).unwrap();
         }
+        let without = p.clone().without_true_reward();
+        assert_eq!(without.specs().map(|s| s.name.as_deref().unwrap()).collect::<Vec<_>>(), ["transfer-PointMazeII-v0", "random-PointMazeII-v0"]);
         let collect = JobSpec { kind: "collect".into(), ..base };
         assert!(plan(&collect, "j", "e").unwrap_err().to_string().contains("must be an rl job"));
     }
@@ -243,15 +273,17 @@ mod tests {
     #[test]
     fn the_table_shows_returns_success_and_failures() {
         let o = |r: Option<f64>, s: Option<f64>, state: &str| Outcome { job: "j".into(), state: state.into(), mean_return: r, success_rate: s };
-        let rows = vec![Row {
+        let rows = [Row {
             env: "stirl/PointMazeIV-v0".into(),
             transfer: o(Some(-12.34), Some(0.9), "succeeded"),
-            true_reward: o(Some(-10.0), Some(1.0), "succeeded"),
+            true_reward: Some(o(Some(-10.0), Some(1.0), "succeeded")),
             random: o(Some(-55.5), None, "failed"),
         }];
-        let t = table(&rows);
+        let without = Row { env: "stirl/PointMazeI-v0".into(), true_reward: None, ..rows[0].clone() };
+        let t = table(&[rows[0].clone(), without]);
         let line = t.lines().nth(2).unwrap();
         assert!(line.starts_with("stirl/PointMazeIV-v0"), "{t}");
         assert!(line.contains("-12.3   90 %") && line.contains("-10.0  100 %") && line.contains("-55.5      - (!)"), "{t}");
+        assert!(t.lines().nth(3).unwrap().contains("-12.3   90 %          not run"), "{t}");
     }
 }

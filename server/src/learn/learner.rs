@@ -309,7 +309,7 @@ impl<'a> Learner<'a> {
                 self.last_disc_loss = loss;
                 rewards
             }
-            (None, None, Some(reward)) => reward.score(&batch.obs),
+            (None, None, Some(reward)) => reward.score(&batch.obs) * self.job.spec.reward_scale,
             (None, None, None) => batch.rewards.shallow_clone(),
         };
         let (losses, update_s) = timed(|| self.sac.update(&batch, &rewards, &mut self.rng));

@@ -39,6 +39,8 @@ pub struct ResolvedSpec {
     /// rl jobs only: the frozen learned reward to train on (a transfer job), as
     /// given in `reward.checkpoint`; checked against the target env at submit.
     pub reward_checkpoint: Option<String>,
+    /// rl jobs with `reward_checkpoint`: SAC trains on `reward_scale · r_θ` (`reward.scale`, default 1).
+    pub reward_scale: f64,
 }
 
 /// One table of spec names per enum: `NAMES`, `name()` and `parse()` read it, so a
@@ -332,6 +334,12 @@ pub fn resolve(spec: &JobSpec, datasets: Option<DatasetLookup>) -> Result<Resolv
         (_, Some(_)) => return Err(bad("reward.checkpoint", "only applies to rl jobs (reward transfer)")),
         (_, None) => None,
     };
+    let reward_scale = match (reward.scale, &reward_checkpoint) {
+        (None, _) => 1.0,
+        (Some(s), Some(_)) if s.is_finite() && s > 0.0 => s,
+        (Some(s), Some(_)) => return Err(bad("reward.scale", format!("must be a finite number > 0, got {s}"))),
+        (Some(_), None) => return Err(bad("reward.scale", "only applies to rl jobs with reward.checkpoint (it scales the frozen learned reward)")),
+    };
     let resolved = ResolvedSpec {
         kind,
         name: spec.name.clone().unwrap_or_else(|| format!("{}-{}", spec.kind, spec.env)),
@@ -349,6 +357,7 @@ pub fn resolve(spec: &JobSpec, datasets: Option<DatasetLookup>) -> Result<Resolv
         irl,
         collect,
         reward_checkpoint,
+        reward_scale,
     };
     if resolved.sac.rate_tolerance < resolved.rollout.batch_steps as u64 {
         // Below one batch the rate limiter could never grant a worker its next batch.
@@ -851,9 +860,10 @@ impl From<&ResolvedSpec> for JobSpec {
                         background_slope: bg.map(|b| b.slope),
                         gradient_penalty: bg.map(|b| b.gradient_penalty),
                         input_noise: (i.reward_input_noise > 0.0).then_some(i.reward_input_noise),
+                        scale: None,
                     })
                 }
-                (None, Some(c)) => Some(RewardSpec { checkpoint: Some(c.clone()), ..Default::default() }),
+                (None, Some(c)) => Some(RewardSpec { checkpoint: Some(c.clone()), scale: Some(s.reward_scale), ..Default::default() }),
                 (None, None) => None,
             },
             collect: s.collect.as_ref().map(|c| CollectSpec {
@@ -983,6 +993,14 @@ mod tests {
             Err("reward.input_noise: does not apply to airl (its reward g is trained inside the discriminator)".into())
         );
         assert!(noise("gail", "input_noise = 0.5").unwrap_err().starts_with("reward.input_noise: does not apply to gail"));
+        let scaled = |extra: &str| resolve_offline(&spec(&format!("kind = \"rl\"\nenv = \"stirl/PointMazeIV-v0\"\n[reward]\n{extra}"))).map(|s| s.reward_scale);
+        assert_eq!(scaled("checkpoint = \"j-1\"").unwrap(), 1.0);
+        assert_eq!(scaled("checkpoint = \"j-1\"\nscale = 0.1").unwrap(), 0.1);
+        assert_eq!(scaled("checkpoint = \"j-1\"\nscale = 0").unwrap_err().to_string(), "reward.scale: must be a finite number > 0, got 0");
+        assert_eq!(
+            scaled("scale = 0.1").unwrap_err().to_string(),
+            "reward.scale: only applies to rl jobs with reward.checkpoint (it scales the frozen learned reward)"
+        );
         let transfer = resolve_offline(&spec("kind = \"rl\"\nenv = \"stirl/PointMazeIV-v0\"\n[reward]\ncheckpoint = \"j-1\"\ninput_noise = 0.5"));
         assert!(transfer.unwrap_err().to_string().starts_with("reward.input_noise: only applies to irl jobs"));
         assert_eq!(inputs("inputs = [0, 4]").unwrap_err().to_string(), "reward.inputs: coordinate 4 is past the dataset's 4-wide observations (0 to 3)");

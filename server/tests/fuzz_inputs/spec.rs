@@ -94,6 +94,7 @@ mod spec_fuzz {
         ("reward", "input_noise", Ty::F64),
         ("reward", "background_slope", Ty::F64),
         ("reward", "gradient_penalty", Ty::F64),
+        ("reward", "scale", Ty::F64),
         ("collect", "job", Ty::Text),
         ("collect", "checkpoint", Ty::Text),
         ("collect", "episodes", Ty::U32),

@@ -114,7 +114,7 @@ class CriticSpec(_message.Message):
     def __init__(self, optimizer: _Optional[str] = ..., lr: _Optional[float] = ..., weight_decay: _Optional[float] = ..., clip: _Optional[float] = ..., blocks: _Optional[int] = ..., hidden: _Optional[int] = ..., **kwargs) -> None: ...
 
 class RewardSpec(_message.Message):
-    __slots__ = ("hidden", "checkpoint", "bound", "inputs", "background_low", "background_high", "background_weight", "background_states", "background_slope", "gradient_penalty", "input_noise")
+    __slots__ = ("hidden", "checkpoint", "bound", "inputs", "background_low", "background_high", "background_weight", "background_states", "background_slope", "gradient_penalty", "scale", "input_noise")
     HIDDEN_FIELD_NUMBER: _ClassVar[int]
     CHECKPOINT_FIELD_NUMBER: _ClassVar[int]
     BOUND_FIELD_NUMBER: _ClassVar[int]
@@ -125,6 +125,7 @@ class RewardSpec(_message.Message):
     BACKGROUND_STATES_FIELD_NUMBER: _ClassVar[int]
     BACKGROUND_SLOPE_FIELD_NUMBER: _ClassVar[int]
     GRADIENT_PENALTY_FIELD_NUMBER: _ClassVar[int]
+    SCALE_FIELD_NUMBER: _ClassVar[int]
     INPUT_NOISE_FIELD_NUMBER: _ClassVar[int]
     hidden: int
     checkpoint: str
@@ -136,8 +137,9 @@ class RewardSpec(_message.Message):
     background_states: int
     background_slope: float
     gradient_penalty: float
+    scale: float
     input_noise: float
-    def __init__(self, hidden: _Optional[int] = ..., checkpoint: _Optional[str] = ..., bound: _Optional[str] = ..., inputs: _Optional[_Iterable[int]] = ..., background_low: _Optional[_Iterable[float]] = ..., background_high: _Optional[_Iterable[float]] = ..., background_weight: _Optional[float] = ..., background_states: _Optional[int] = ..., background_slope: _Optional[float] = ..., gradient_penalty: _Optional[float] = ..., input_noise: _Optional[float] = ...) -> None: ...
+    def __init__(self, hidden: _Optional[int] = ..., checkpoint: _Optional[str] = ..., bound: _Optional[str] = ..., inputs: _Optional[_Iterable[int]] = ..., background_low: _Optional[_Iterable[float]] = ..., background_high: _Optional[_Iterable[float]] = ..., background_weight: _Optional[float] = ..., background_states: _Optional[int] = ..., background_slope: _Optional[float] = ..., gradient_penalty: _Optional[float] = ..., scale: _Optional[float] = ..., input_noise: _Optional[float] = ...) -> None: ...
 
 class CollectSpec(_message.Message):
     __slots__ = ("job", "checkpoint", "episodes", "deterministic", "random")
