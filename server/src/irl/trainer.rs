@@ -175,11 +175,6 @@ impl IrlTrainer {
         Tensor::cat(&[agent, &expert], 0)
     }
 
-    /// Background states, normalised like the agent's.
-    fn background_states(&self, b: &Background, rng: &mut impl Rng) -> Tensor {
-        maybe_apply(self.norm.as_ref(), &draw_background(b, rng).to_device(self.device))
-    }
-
     /// `states` plus Gaussian noise of std `reward.input_noise` (docs/algorithms.md,
     /// "Input noise"): the reward loss scores these, the critic the clean ones.
     fn jitter(&self, states: &Tensor, rng: &mut impl Rng) -> Tensor {
@@ -210,7 +205,9 @@ impl IrlTrainer {
         };
         let mut background = None;
         if let (Some(b), Some(spread)) = (self.settings.reward_background.clone(), spread) {
-            let states = self.background_states(&b, rng);
+            // Drawn in raw units, then normalised like the agent's states.
+            let raw = draw_background(&b, rng).to_device(self.device);
+            let states = maybe_apply(self.norm.as_ref(), &raw);
             let expert = self.flat_expert();
             let expert_rewards = self.reward.forward(&expert);
             let caps = background_caps(&expert_rewards.detach(), &expert, &states, self.settings.reward_inputs.as_deref(), b.slope);
@@ -218,7 +215,10 @@ impl IrlTrainer {
             background = Some(f64::try_from(r.mean(Kind::Float)).unwrap_or(f64::NAN));
             loss = background_penalty(&r, &caps, b.weight * spread) + &loss;
             if b.gradient_penalty > 0.0 {
-                loss = unit_slope_penalty(|x| self.reward.forward(x), &states) * (b.gradient_penalty * spread) + &loss;
+                // The slope per raw unit, so that it is the same in every direction of
+                // the observation space whatever the expert's spread along each axis.
+                let slope = unit_slope_penalty(|u| self.reward.forward(&maybe_apply(self.norm.as_ref(), u)), &raw);
+                loss = slope * (b.gradient_penalty * spread) + &loss;
             }
             if b.slope > 0.0 {
                 loss = level_penalty(&expert_rewards, b.weight * spread) + &loss;
