@@ -39,6 +39,11 @@ def test_bad_specs_are_refused_with_the_field_named(server, start_worker, tmp_pa
     assert unknown_field.returncode == 1
     assert "unknown field `learning_rate`" in unknown_field.stderr
 
+    # A reward scale without a learned reward to scale would silently do nothing.
+    stray_scale = cli(server, "submit", str(spec_with(tmp_path, "e.toml", edit_spec(SPEC, add={"reward.scale": 0.5}))))
+    assert stray_scale.returncode == 1
+    assert "invalid job spec: reward.scale: only applies to rl jobs with reward.checkpoint (it scales the frozen learned reward)" in stray_scale.stderr
+
     # One submit must not be able to make the server allocate without bound: the
     # replay ring of 10^12 rows is refused against --max-job-memory (4 GiB by default).
     huge = edit_spec(SPEC, {"total_env_steps": 10**12}, add={"sac.buffer_size": 10**12})
