@@ -47,6 +47,9 @@ def collect_dataset(server, tmp_path, expert_id: str) -> str:
     return collected.reason.removeprefix("wrote dataset ")
 
 
+BACKGROUND_KEYS = ["reward.background_low", "reward.background_high", "reward.background_weight", "reward.gradient_penalty"]
+
+
 def irl_smoke_spec(dataset_id: str) -> str:
     """The ST-IRL PointMaze example on `dataset_id` at a smoke budget (2 iterations, 20 critic steps)."""
     return edit_spec(EXAMPLES / "irl" / "point_maze_st_irl.toml", {"dataset": dataset_id, "irl.iterations": 2, "irl.disc_iters": 20})
@@ -67,7 +70,8 @@ def test_collect_then_every_irl_algorithm_runs(server, start_worker, tmp_path):
     variants = {
         "st-irl": base,
         "st-irl-gp": edit_spec(base, {"irl.constraint": "gradient-penalty", "critic.optimizer": "adam"}),
-        "maxent-irl": edit_spec(base, {"algorithm": "maxent-irl"}, remove=["irl.constraint"]),
+        # MaxEnt IRL has no covariance loss, so no background states to cap or hold to a slope.
+        "maxent-irl": edit_spec(base, {"algorithm": "maxent-irl"}, remove=["irl.constraint", *BACKGROUND_KEYS]),
         "f-irl": edit_spec(base, {"algorithm": "f-irl", "critic.optimizer": "adam"}, add={"irl.divergence": "js"}, remove=["irl.constraint"]),
     }
     irl_jobs = {}
@@ -92,7 +96,8 @@ def test_collect_then_every_irl_algorithm_runs(server, start_worker, tmp_path):
         norm = manifest["reward"]["obs_norm"]
         assert np.allclose(norm["mean"], data["obs"][0, 1:].mean(0), atol=1e-5) and np.allclose(norm["std"], data["obs"][0, 1:].std(0), atol=1e-5), norm
         reward = load_file(str(run_dir / "checkpoints" / best / "reward.safetensors"))
-        assert reward["fc1.weight"].shape == (64, 4) and reward["fc3.weight"].shape == (1, 64)
+        # The example's reward reads the position only (reward.inputs = [0, 1]).
+        assert reward["fc1.weight"].shape == (64, 2) and reward["fc3.weight"].shape == (1, 64)
 
     # The replay-based baselines (§5), from their examples at a smoke budget.
     adversarial_jobs = {}
