@@ -45,6 +45,12 @@ pub struct EnvIds {
     pub random: String,
 }
 
+impl EnvIds {
+    fn all(&self) -> impl Iterator<Item = &String> {
+        std::iter::once(&self.transfer).chain(&self.true_reward).chain([&self.random])
+    }
+}
+
 /// An env id without its namespace: `stirl/PointMazeIV-v0` → `PointMazeIV-v0`.
 pub fn short_name(env: &str) -> &str {
     env.rsplit('/').next().unwrap_or(env)
@@ -180,7 +186,7 @@ pub async fn run(client: &mut Client, plans: &[EnvJobs]) -> anyhow::Result<Repor
         let reference = id.true_reward.as_deref().map(|s| format!("true-reward SAC {s}")).unwrap_or_else(|| "no true-reward SAC".into());
         eprintln!("{}: transfer {}, {reference}, random {}", p.env, id.transfer, id.random);
     }
-    let all: Vec<String> = ids.iter().flat_map(|id| std::iter::once(&id.transfer).chain(&id.true_reward).chain([&id.random])).cloned().collect();
+    let all: Vec<String> = ids.iter().flat_map(EnvIds::all).cloned().collect();
     let jobs = wait_all(client, &all, "transfer").await?;
     let rows = report(client, plans, &ids, &jobs).await?;
     Ok(Report { rows, all_succeeded: jobs.values().all(|j| state_name(j) == "succeeded") })
