@@ -53,10 +53,12 @@ def minari_folder(
     episodes: list[Rollout],
     data_format: str = "hdf5",
     obs_width: int | None = None,
+    observation_space=None,
 ) -> Path:
     """A Minari dataset `stirl/test/NAME-v0` under `root` (as MINARI_DATASETS_PATH):
     the folder holding `data/`. With `obs_width`, the spaces are given as Boxes of that
-    width instead of the env's (for data that no env made)."""
+    width instead of the env's (for data that no env made); with `observation_space`,
+    that space (the episodes' `obs` then match it, a dict for a Dict space)."""
     import gymnasium as gym
     import minari
     from minari.data_collector import EpisodeBuffer
@@ -74,8 +76,10 @@ def minari_folder(
     ]
     spaces = {}
     if obs_width is not None:
+        observation_space = gym.spaces.Box(-np.inf, np.inf, (obs_width,), np.float64)
+    if observation_space is not None:
         spaces = {
-            "observation_space": gym.spaces.Box(-np.inf, np.inf, (obs_width,), np.float64),
+            "observation_space": observation_space,
             "action_space": gym.spaces.Box(-3.0, 3.0, (1,), np.float32),
         }
     else:

@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 import stirl
-from formats_data import imitation_folder, minari_folder, rollout
+from formats_data import Rollout, imitation_folder, minari_folder, rollout
 from stirl import formats
 
 pytestmark = pytest.mark.filterwarnings("ignore::UserWarning", "ignore::DeprecationWarning")
@@ -95,6 +95,42 @@ def test_a_minari_dataset_is_read_in_each_storage_format(upright, minari_home, d
         assert z["returns"].dtype == np.float64
     np.testing.assert_array_equal(formats.convert(folder / "data").obs, want)
     assert c.upload_name == formats.upload_name(folder / "data") == "upright-v0.npz"
+
+
+def _as_dict(episodes, split):
+    """The episodes with each observation split into a Dict: `split(obs)` -> dict."""
+    return [Rollout(split(e.obs), e.acts, e.rews, e.terminated, e.truncated) for e in episodes]
+
+
+def test_a_dict_observation_minari_dataset_is_flattened_in_gymnasiums_order(upright, minari_home):
+    import gymnasium as gym
+
+    box = lambda n: gym.spaces.Box(-np.inf, np.inf, (n,), np.float64)  # noqa: E731
+    # Keys given out of order: the Dict sorts them, so position (0, 1) comes first.
+    space = gym.spaces.Dict({"velocity": gym.spaces.Dict({"v": box(2)}), "position": box(2)})
+    episodes = _as_dict(upright, lambda o: {"velocity": {"v": o[:, 2:]}, "position": o[:, :2]})
+    folder = minari_folder(minari_home, "dict", episodes, observation_space=space)
+    c = formats.convert(folder)
+    assert (c.episodes, c.horizon, c.obs.shape) == (3, 6, (3, 7, 4))
+    np.testing.assert_array_equal(c.obs, np.stack([e.obs for e in upright]).astype(np.float32))
+    step = {"velocity": {"v": upright[0].obs[2, 2:]}, "position": upright[0].obs[2, :2]}
+    np.testing.assert_array_equal(c.obs[0, 2], gym.spaces.flatten(space, step).astype(np.float32))
+
+
+def test_a_dict_observation_with_a_discrete_part_is_refused_by_name(upright, minari_home):
+    import gymnasium as gym
+
+    space = gym.spaces.Dict(
+        {"state": gym.spaces.Box(-np.inf, np.inf, (4,), np.float64), "mode": gym.spaces.Discrete(3)}
+    )
+    episodes = _as_dict(upright, lambda o: {"state": o, "mode": np.zeros(len(o), np.int64)})
+    folder = minari_folder(minari_home, "discrete", episodes, observation_space=space)
+    with pytest.raises(formats.InvalidDataset) as e:
+        formats.convert(folder)
+    assert str(e.value) == (
+        f"{folder}: episode 0's observation 'mode' is a Discrete space; "
+        "only Dicts of Boxes can be imported"
+    )
 
 
 def test_terminated_short_episodes_are_padded_with_their_terminal_observation(mixed, minari_home):

@@ -50,3 +50,28 @@ def test_the_learned_reward_replaces_the_env_s_and_the_true_one_stays_in_info(pa
 def test_an_unknown_pairing_is_refused():
     with pytest.raises(ValueError, match=r"pairing must be one of \('next', 'current'\)"):
         LearnedReward(Counter(), score, pairing="previous")
+
+
+class GoalCounter(Counter):
+    """Counter's observation as a goal env's Dict: {"t": [t], "goal": [5, 6]}."""
+
+    observation_space = gym.spaces.Dict(
+        {"t": Counter.observation_space, "goal": gym.spaces.Box(-np.inf, np.inf, (2,))}
+    )
+
+    def reset(self, *, seed=None, options=None):
+        obs, info = super().reset(seed=seed)
+        return {"t": obs, "goal": np.array([5.0, 6.0])}, info
+
+    def step(self, action):
+        obs, *rest = super().step(action)
+        return {"t": obs, "goal": np.array([5.0, 6.0])}, *rest
+
+
+def test_a_dict_observation_is_scored_flat_in_gymnasiums_order():
+    seen = []
+    env = LearnedReward(GoalCounter(), lambda obs: seen.append(obs.tolist()) or 0.0)
+    env.reset(seed=0)
+    obs, *_ = env.step(np.zeros(1))
+    assert obs["t"].tolist() == [1.0]  # the env's own observation, unchanged
+    assert seen == [[5.0, 6.0, 1.0]]  # "goal" sorts before "t"

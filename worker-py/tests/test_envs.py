@@ -49,3 +49,39 @@ def test_non_box_space_is_rejected():
 def test_registry_ids_sorted():
     ids = registry_env_ids()
     assert ids == sorted(ids) and "Hopper-v5" in ids
+
+
+class _GoalEnv(gym.Env):
+    """A goal env as Gymnasium-Robotics writes them: a Dict of Boxes, nested once."""
+
+    observation_space = gym.spaces.Dict(
+        {
+            "observation": gym.spaces.Box(-1.0, 1.0, (3,), np.float64),
+            "goal": gym.spaces.Dict({"desired": gym.spaces.Box(-1.0, 1.0, (2,), np.float64)}),
+        }
+    )
+    action_space = gym.spaces.Box(-1.0, 1.0, (2,), np.float32)
+
+    def reset(self, *, seed=None, options=None):
+        super().reset(seed=seed)
+        return {
+            "observation": np.array([0.1, 0.2, 0.3]),
+            "goal": {"desired": np.array([0.4, 0.5])},
+        }, {}
+
+    def step(self, action):
+        obs = {"observation": np.array([0.6, 0.7, 0.8]), "goal": {"desired": np.array([0.9, 1.0])}}
+        return obs, 0.0, False, False, {}
+
+
+def test_a_dict_observation_of_boxes_is_presented_flat_in_gymnasiums_order():
+    gym.register("stirl-test/GoalEnv-v0", entry_point=_GoalEnv, max_episode_steps=5)
+    env, info = make_env("stirl-test/GoalEnv-v0")
+    assert info.obs_dim == 5 and info.max_episode_steps == 5
+    obs, _ = env.reset(seed=0)
+    # The Dict's keys in order ("goal" sorts before "observation"), each flattened.
+    np.testing.assert_allclose(obs, [0.4, 0.5, 0.1, 0.2, 0.3])
+    np.testing.assert_allclose(
+        obs, gym.spaces.flatten(_GoalEnv.observation_space, env.unwrapped.reset()[0])
+    )
+    assert env.step(np.zeros(2))[0].tolist() == [0.9, 1.0, 0.6, 0.7, 0.8]

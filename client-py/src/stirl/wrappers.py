@@ -30,7 +30,8 @@ class LearnedReward(gym.Wrapper):
     `pairing="next"` (the default) scores the observation the step returns, s_{t+1}.
     `pairing="current"` scores the one the action was taken in, s_t: that is what a
     stirl transfer job trains on (the server relabels SAC's batches with r_θ(s_t),
-    docs/algorithms.md §2, "Relabelling")."""
+    docs/algorithms.md §2, "Relabelling"). A Dict observation is scored flat, in
+    gymnasium.spaces.flatten's order, as stirl's worker presents such an env."""
 
     def __init__(self, env: gym.Env, reward: Callable[[np.ndarray], Any], pairing: str = "next"):
         super().__init__(env)
@@ -49,5 +50,7 @@ class LearnedReward(gym.Wrapper):
         obs, env_reward, terminated, truncated, info = self.env.step(action)
         scored = obs if self.pairing == "next" else self._obs
         self._obs = obs
+        if isinstance(self.observation_space, gym.spaces.Dict):
+            scored = gym.spaces.flatten(self.observation_space, scored)
         reward = float(np.asarray(self.learned_reward(scored)).reshape(()))
         return obs, reward, terminated, truncated, {**info, ORIGINAL_REWARD_KEY: env_reward}

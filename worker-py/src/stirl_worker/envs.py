@@ -28,18 +28,32 @@ class EnvInfo:
 
 
 def make_env(env_id: str, max_episode_steps: int | None = None) -> tuple[gym.Env, EnvInfo]:
-    """gymnasium.make(env_id) plus a check that both spaces are finite-bounded Boxes."""
+    """gymnasium.make(env_id) plus a check that both spaces are finite-bounded Boxes.
+    A Dict observation of Boxes (Gymnasium-Robotics' goal envs) is presented flat."""
     kwargs = {} if max_episode_steps is None else {"max_episode_steps": max_episode_steps}
     try:
         env = gym.make(env_id, **kwargs)
     except Exception as e:
         raise EnvError(f"cannot make env {env_id!r}: {type(e).__name__}: {e}") from e
+    if is_dict_of_boxes(env.observation_space):
+        # gymnasium.spaces.flatten's order (the Dict's keys in order), which is the
+        # order `stirl datasets import` flattens a Dict-observation dataset in.
+        env = gym.wrappers.FlattenObservation(env)
     try:
         info = describe_env(env_id, env)
     except EnvError:
         env.close()
         raise
     return env, info
+
+
+def is_dict_of_boxes(space: gym.Space) -> bool:
+    """A Dict space whose leaves, at any depth, are all Boxes."""
+    if isinstance(space, gym.spaces.Dict):
+        return all(
+            is_dict_of_boxes(s) or isinstance(s, gym.spaces.Box) for s in space.spaces.values()
+        )
+    return False
 
 
 def describe_env(env_id: str, env: gym.Env) -> EnvInfo:
