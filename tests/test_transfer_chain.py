@@ -5,10 +5,10 @@ stirl/PointMazeII-v0, whose inner wall moved up to h = 2/3, beside a random poli
 runs `stirl study --skip-true-reward` as a real process (embedded server, 2 worker
 processes) with one seed and that one variant.
 
-A slow check until it is measured to pass reliably: on 2026-12-21 transfer jobs on
-rewards of this recipe succeeded in 3 of 4 runs at this budget
-(docs/measurements.md, "Five seeds of ST-IRL, and the transfer learner's reward
-scale"), too few for a CI check that may fail about once in 100 runs.
+A slow check until its flake rate is measured by repeating it: at this recipe and budget
+the study of 2026-12-21 transferred to II in 5 of 5 seeds (docs/measurements.md, "The
+study at weight 200 with the level"), but a CI check may fail about once in 100 runs, and
+five runs do not show that. One run takes about 6 minutes on 2 vCPUs.
 
 Budget and seed: seed 0; ST-IRL `IRL_ITERATIONS` iterations of 500 SAC steps
 (examples/demo/point_maze_st_irl.toml otherwise); the transfer learner

@@ -220,9 +220,7 @@ impl IrlTrainer {
                 let slope = unit_slope_penalty(|u| self.reward.forward(&maybe_apply(self.norm.as_ref(), u)), &raw);
                 loss = slope * (b.gradient_penalty * spread) + &loss;
             }
-            if b.slope > 0.0 {
-                loss = level_penalty(&expert_rewards, b.weight * spread) + &loss;
-            }
+            loss = level_penalty(&expert_rewards, b.weight * spread) + &loss;
         }
         self.reward_opt.minimize(&loss);
         (f64::try_from(&loss).unwrap_or(f64::NAN), background)
@@ -278,9 +276,10 @@ fn background_caps(expert_rewards: &Tensor, expert: &Tensor, background: &Tensor
 }
 
 /// `weight · (mean r_θ(expert))²`. The covariance loss does not see the reward's
-/// level, and a sloped cap pushes every background state below the expert state
-/// beside it, dragging the shared net (expert states included) down to the bound;
-/// this holds the expert states' mean at 0 instead.
+/// level, and the cap pushes background states down to the expert state beside
+/// them (below it, with a slope), dragging the shared net (expert states included)
+/// towards the bound; this holds the expert states' mean at 0 instead, which SAC
+/// trained on the frozen reward also needs (docs/algorithms.md, "The level").
 fn level_penalty(expert_rewards: &Tensor, weight: f64) -> Tensor {
     expert_rewards.mean(Kind::Float).square() * weight
 }
