@@ -128,8 +128,8 @@ def test_a_dict_observation_with_a_discrete_part_is_refused_by_name(upright, min
     with pytest.raises(formats.InvalidDataset) as e:
         formats.convert(folder)
     assert str(e.value) == (
-        f"{folder}: episode 0's observation 'mode' is a Discrete space; "
-        "only Dicts of Boxes can be imported"
+        f"{folder}: episode 0: observation 'mode' is a Discrete space; "
+        "only Dicts of Boxes can be made flat"
     )
 
 

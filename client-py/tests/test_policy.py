@@ -81,3 +81,24 @@ def test_broken_weights_are_refused(tmp_path):
     (tmp_path / "policy.safetensors").write_bytes(b"not safetensors")
     with pytest.raises(stirl.CheckpointError, match="not a safetensors file"):
         stirl.load_policy(tmp_path)
+
+
+def test_a_dict_observation_is_acted_on_flat_in_gymnasiums_order(tmp_path):
+    gym = pytest.importorskip("gymnasium")
+    save_file(actor_tensors(), str(tmp_path / "policy.safetensors"))
+    box = gym.spaces.Box(-np.inf, np.inf, (2,), np.float64)
+    # Keys given out of order: the Dict sorts them, so "achieved" comes first.
+    space = gym.spaces.Dict({"velocity": gym.spaces.Dict({"v": box}), "achieved": box})
+    policy = stirl.load_policy(tmp_path, observation_space=space)
+    rng = np.random.default_rng(2)
+    one = {"velocity": {"v": rng.normal(size=2)}, "achieved": rng.normal(size=2)}
+    np.testing.assert_array_equal(
+        policy.predict(one)[0], policy.predict(gym.spaces.flatten(space, one))[0]
+    )
+    batch = {"velocity": {"v": rng.normal(size=(5, 2))}, "achieved": rng.normal(size=(5, 2))}
+    flat = np.concatenate([batch["achieved"], batch["velocity"]["v"]], axis=1)
+    np.testing.assert_array_equal(policy.predict(batch)[0], policy.predict(flat)[0])
+    with pytest.raises(ValueError, match=r"the observation has no key 'velocity\.v'"):
+        policy.predict({"velocity": {}, "achieved": np.zeros(2)})
+    with pytest.raises(ValueError, match=r"observation_space=env\.observation_space"):
+        stirl.load_policy(tmp_path).predict(one)

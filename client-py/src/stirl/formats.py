@@ -31,6 +31,7 @@ from pathlib import Path
 
 import numpy as np
 
+from stirl import observations
 from stirl.errors import InvalidDataset
 
 MINARI = "minari"
@@ -320,26 +321,16 @@ def _read_minari(path: Path) -> tuple[str, list[Episode]]:
 
 def _flat_observations(source: Path, i: int, space, obs):
     """A Dict space's observations, `{key: (L + 1, ...)}` at any depth of Boxes, as one
-    (L + 1, width) array in gymnasium.spaces.flatten's order (the Dict's keys in order).
-    The worker presents a Dict-observation env flat in that same order, so the states
-    line up. Other observations pass through unchanged."""
+    (L + 1, width) array in the worker's order (stirl.observations). Other observations
+    pass through unchanged."""
     from gymnasium import spaces
 
     if not isinstance(space, spaces.Dict) or not isinstance(obs, dict):
         return obs
-    parts = []
-    for key, sub in space.spaces.items():
-        if isinstance(sub, spaces.Dict):
-            parts.append(_flat_observations(source, i, sub, obs[key]))
-        elif isinstance(sub, spaces.Box):
-            value = np.asarray(obs[key])
-            parts.append(value.reshape(len(value), -1))
-        else:
-            raise InvalidDataset(
-                f"{source}: episode {i}'s observation {key!r} is a {type(sub).__name__} "
-                "space; only Dicts of Boxes can be imported"
-            )
-    return np.concatenate(parts, axis=1)
+    try:
+        return observations.flat_rows(space, obs)
+    except ValueError as e:
+        raise InvalidDataset(f"{source}: episode {i}: {e}") from None
 
 
 def _truncated_by_time_limit(info: str) -> bool:

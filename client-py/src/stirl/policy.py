@@ -15,7 +15,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from safetensors.numpy import load as load_safetensors
 
-from stirl import checkpoints
+from stirl import checkpoints, observations
 from stirl.checkpoints import CheckpointError
 
 if TYPE_CHECKING:
@@ -57,7 +57,9 @@ class Policy:
     `(act_dim,)`, a batch `(n, obs_dim)` gives `(n, act_dim)`, returned as
     `(action, None)` (no recurrent state). Actions are in [-1, 1], the actor's own
     range, unless the policy was loaded with the env's `action_space`: then they are
-    mapped onto [low, high] as the worker does, ready for `env.step`."""
+    mapped onto [low, high] as the worker does, ready for `env.step`. Loaded with a
+    gymnasium Dict `observation_space`, it also takes that env's Dict observations, one
+    or a batch `{key: (n, ...)}`, flat in the worker's order (stirl.observations)."""
 
     def __init__(
         self,
@@ -65,6 +67,7 @@ class Policy:
         label: str,
         action_space: Any = None,
         seed: int | None = None,
+        observation_space: Any = None,
     ):
         depth = sum(1 for name in tensors if _HIDDEN.match(name))
         trunk = [f"fc{k}" for k in range(1, depth + 1)]
@@ -89,6 +92,7 @@ class Policy:
                 )
             self.bounds = (low, high)
         self.rng = np.random.default_rng(seed)
+        self.observation_space = observation_space
 
     def __repr__(self) -> str:
         widths = [w.shape[0] for w, _ in self.hidden]
@@ -116,7 +120,7 @@ class Policy:
         episode_start: Any = None,
         deterministic: bool = True,
     ) -> tuple[np.ndarray, None]:
-        obs = np.asarray(observation)
+        obs = self._flat(observation)
         if obs.shape[-1:] != (self.obs_dim,) or obs.ndim > 2:
             raise ValueError(
                 f"expected obs of shape ({self.obs_dim},) or (n, {self.obs_dim}), got {obs.shape}"
@@ -127,18 +131,33 @@ class Policy:
             action = low + (action.astype(np.float64) + 1.0) * 0.5 * (high - low)
         return (action[0] if obs.ndim == 1 else action), None
 
+    def _flat(self, observation: Any) -> np.ndarray:
+        if not isinstance(observation, dict):
+            return np.asarray(observation)
+        if not hasattr(self.observation_space, "spaces"):
+            raise ValueError(
+                "a Dict observation needs the env's space: "
+                "load_policy(..., observation_space=env.observation_space)"
+            )
+        single = observations.is_single(self.observation_space, observation)
+        batch = observations.one_row(observation) if single else observation
+        flat = observations.flat_rows(self.observation_space, batch)
+        return flat[0] if single else flat
+
 
 def load_policy(
     source: str | os.PathLike,
     action_space: Any = None,
     seed: int | None = None,
     client: Client | None = None,
+    observation_space: Any = None,
 ) -> Policy:
     """The actor of a checkpoint: a folder holding policy.safetensors, the file itself,
     or a job on the server (`JOB` for its best checkpoint, `JOB/FOLDER`), fetched with
     `client` (default: `stirl.Client()` from the STIRL_* environment). `action_space`
     (e.g. `env.action_space`) makes `predict` return env-scale actions; `seed` seeds the
-    sampling of `predict(obs, deterministic=False)`."""
+    sampling of `predict(obs, deterministic=False)`; a Dict `observation_space` (e.g.
+    `env.observation_space` of a goal env) lets `predict` take its Dict observations."""
     if os.path.isfile(source):
         label, data = str(source), Path(source).read_bytes()
     else:
@@ -148,4 +167,4 @@ def load_policy(
         tensors = load_safetensors(data)
     except Exception as e:  # safetensors raises its own error types
         raise CheckpointError(f"{label}: not a safetensors file: {e}") from None
-    return Policy(tensors, label, action_space, seed)
+    return Policy(tensors, label, action_space, seed, observation_space)
