@@ -23,4 +23,5 @@ echo "== worker-py (pytest)"
 echo "== client-py (pytest, -m '$marker')"
 (cd client-py && python -m pytest -q -m "$marker")
 echo "== end-to-end (pytest tests/, -m '$marker')"
-python -m pytest -q tests -m "$marker" "$@"
+# --durations: the slowest tests, so a run that grows towards CI's limit shows why.
+python -m pytest -q tests -m "$marker" --durations=15 "$@"

@@ -431,7 +431,7 @@ async fn run(cli: Cli) -> anyhow::Result<i32> {
         Cmd::Transfer { reward, envs, spec, steps, json } => {
             let mut base = match &spec {
                 Some(path) => read_spec(path)?,
-                None => stirl_server::spec::parse_toml(stirl::transfer::DEFAULT_BASE).map_err(anyhow::Error::msg)?,
+                None => stirl_server::spec::parse_toml(stirl::transfer::DEFAULT_BASE)?,
             };
             if steps.is_some() {
                 base.total_env_steps = steps;

@@ -83,7 +83,7 @@ pub struct GridPoint {
 /// Parses a generated spec with the CLI's parser; on failure returns the parser's
 /// message without its source excerpt (which would point into generated text).
 fn parse(text: &str) -> Result<JobSpec, String> {
-    parse_toml(text).map_err(|full| toml::from_str::<JobSpec>(text).err().map(|e| e.message().to_string()).unwrap_or(full))
+    parse_toml(text).map_err(|e| e.message().to_string())
 }
 
 /// Validates offline, as `stirl_server::spec::resolve` does at submit,

@@ -901,9 +901,22 @@ impl From<&ResolvedSpec> for JobSpec {
     }
 }
 
+/// A TOML job spec that does not parse. It shows as the parser's whole report on one
+/// line (the message and the excerpt of the source it points at); `message` is the
+/// message alone, for text the user did not write (a generated sweep point).
+#[derive(Debug, thiserror::Error)]
+#[error("{}", .0.to_string().trim().replace('\n', " "))]
+pub struct TomlSpecError(#[from] toml::de::Error);
+
+impl TomlSpecError {
+    pub fn message(&self) -> &str {
+        self.0.message()
+    }
+}
+
 /// Parses a TOML job spec into the wire type; unknown keys are refused with their name.
-pub fn parse_toml(text: &str) -> Result<JobSpec, String> {
-    toml::from_str(text).map_err(|e| e.to_string().trim().replace('\n', " "))
+pub fn parse_toml(text: &str) -> Result<JobSpec, TomlSpecError> {
+    Ok(toml::from_str(text)?)
 }
 
 #[cfg(test)]
@@ -1150,7 +1163,9 @@ mod tests {
     #[test]
     fn an_unknown_field_is_refused_by_name() {
         let err = parse_toml("kind = \"rl\"\nenv = \"Hopper-v5\"\n[sac]\nlearning_rate = 0.1").unwrap_err();
-        assert!(err.contains("unknown field `learning_rate`"), "{err}");
+        assert!(err.message().starts_with("unknown field `learning_rate`"), "{err}");
+        let shown = err.to_string();
+        assert!(!shown.contains('\n') && shown.contains("learning_rate = 0.1"), "one line with the excerpt: {shown}");
     }
 
     #[test]

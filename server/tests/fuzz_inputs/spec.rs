@@ -500,7 +500,7 @@ mod spec_fuzz {
     pub fn run_text(text: &str, known: &BTreeSet<String>, stats: &Stats) -> Result<(), TestCaseError> {
         let wire = match parse_toml(text) {
             Ok(w) => w,
-            Err(msg) => return check_parse_error(&msg),
+            Err(msg) => return check_parse_error(&msg.to_string()),
         };
         bump(&stats.parsed);
         run_wire(&wire, known, stats)
