@@ -11,7 +11,12 @@ This is `stirl transfer` done by SB3 instead of stirl's learner.
 
 It prints one line per evaluation episode and then `success S/N, true return R`.
 Settings follow examples/transfer/point_maze_iv.toml (64x64, lr 1e-3, γ 0.97, 1 000
-random steps first)."""
+random steps first), and so does the exploration: noise correlated over about 20 steps.
+SAC's own noise is drawn afresh at every step, and with it alone the damped point
+diffuses too little to find the goal disc from a wall (docs/algorithms.md §11). stirl's
+`sac.noise_correlation = 0.95` keeps 95 % of the last step's noise; SB3's
+Ornstein-Uhlenbeck action noise with θ = 0.05 does the same, added to SAC's sampled
+action, and σ = 0.16 gives it a stationary spread of about 0.5."""
 
 from __future__ import annotations
 
@@ -22,6 +27,7 @@ import numpy as np
 import stirl
 import stirl_worker  # noqa: F401  (registers the stirl/PointMaze* envs)
 from stable_baselines3 import SAC
+from stable_baselines3.common.noise import OrnsteinUhlenbeckActionNoise
 from stirl.wrappers import ORIGINAL_REWARD_KEY, LearnedReward
 
 
@@ -54,6 +60,7 @@ def main() -> None:
     reward = stirl.load_reward(args.reward)
     print(f"reward {reward!r}")
     env = LearnedReward(gym.make(args.env), reward)
+    noise = OrnsteinUhlenbeckActionNoise(np.zeros(2), np.full(2, 0.16), theta=0.05, dt=1.0)
     model = SAC(
         "MlpPolicy",
         env,
@@ -61,6 +68,7 @@ def main() -> None:
         gamma=0.97,
         learning_starts=1_000,
         policy_kwargs={"net_arch": [64, 64]},
+        action_noise=noise,
         seed=args.seed,
         device="cpu",
     )
