@@ -5,10 +5,10 @@ stirl/PointMazeII-v0, whose inner wall moved up to h = 2/3, beside a random poli
 runs `stirl study --skip-true-reward` as a real process (embedded server, 2 worker
 processes) with one seed and that one variant.
 
-A slow check until its flake rate is measured by repeating it: at this recipe and budget
-the study of 2026-12-21 transferred to II in 5 of 5 seeds (docs/measurements.md, "The
-study at weight 200 with the level"), but a CI check may fail about once in 100 runs, and
-five runs do not show that. One run takes about 6 minutes on 2 vCPUs.
+It runs in CI. Repeated on its own 10 times on 2026-12-21 (`python -m pytest -q -s
+tests/test_transfer_chain.py`, 2 vCPUs, other jobs sometimes beside it), it passed 10 of
+10: transfer success 1.0 and random 0.0 in every run, 282 to 746 s a run
+(docs/testing.md, "Learning checks in CI").
 
 Budget and seed: seed 0; ST-IRL `IRL_ITERATIONS` iterations of 500 SAC steps
 (examples/demo/point_maze_st_irl.toml otherwise); the transfer learner
@@ -21,8 +21,6 @@ from __future__ import annotations
 
 import json
 
-import pytest
-
 from conftest import study_report
 
 VARIANT = "stirl/PointMazeII-v0"
@@ -32,7 +30,6 @@ TRANSFER_BAR = 0.8
 RANDOM_BAR = 0.2
 
 
-@pytest.mark.slow
 def test_a_reward_learned_on_the_original_maze_transfers_to_a_moved_wall(tmp_path):
     args = ("--seeds", "1", "--variants", VARIANT, "--irl-iterations", str(IRL_ITERATIONS), "--transfer-steps", str(TRANSFER_STEPS), "--skip-true-reward")
     report = study_report(tmp_path, *args, timeout=1500)
