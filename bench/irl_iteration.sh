@@ -2,11 +2,11 @@
 # Benchmark (d): seconds per ST-IRL-WC iteration on Hopper-v5 at f-IRL's settings,
 # split by phase, against Stable-Baselines3's SAC's seconds per 1 000 env steps.
 #
-#   bash bench/irl_iteration.sh [--iterations N] [--sb3-steps S] [--workers W] [--keep]
+#   bash bench/irl_iteration.sh [--iterations N] [--sb3-steps S] [--workers W] [--threads L] [--keep]
 #
 # Runs `stirl run` (embedded server, W local workers) on a copy of
 # examples/irl/hopper_st_irl.toml cut to N iterations (default 3) with
-# learner.threads = 1, reads the job's time/* metric rows (bench/irl_times.py), then
+# learner.threads = L (default 1), reads the job's time/* metric rows (bench/irl_times.py), then
 # times SB3's SAC.learn at the same SAC settings over S steps after learning starts
 # (bench/sb3_sac_steps.py, 1 torch thread). The expert dataset is 1 trajectory of
 # 1 000 Hopper-v5 states under uniform random actions (reset when the env
@@ -22,14 +22,16 @@ venv="${BENCH_VENV:-$root/.bench-venv}"
 iterations=3
 sb3_steps=3000
 workers=2
+threads=1
 keep=0
 while [[ $# -gt 0 ]]; do
     case "$1" in
         --iterations) iterations="$2"; shift 2 ;;
         --sb3-steps) sb3_steps="$2"; shift 2 ;;
         --workers) workers="$2"; shift 2 ;;
+        --threads) threads="$2"; shift 2 ;;
         --keep) keep=1; shift ;;
-        *) echo "usage: $0 [--iterations N] [--sb3-steps S] [--workers W] [--keep]" >&2; exit 2 ;;
+        *) echo "usage: $0 [--iterations N] [--sb3-steps S] [--workers W] [--threads L] [--keep]" >&2; exit 2 ;;
     esac
 done
 
@@ -91,8 +93,8 @@ echo "expert: dataset $dataset, 1 trajectory of 1000 Hopper-v5 states under unif
 
 sed -e "s/^dataset = .*/dataset = \"$dataset\"/" -e "s/^iterations = .*/iterations = $iterations/" \
     examples/irl/hopper_st_irl.toml >"$tmp/spec.toml"
-printf '\n[learner]\nthreads = 1\n' >>"$tmp/spec.toml"
-echo "stirl: examples/irl/hopper_st_irl.toml with irl.iterations = $iterations, learner.threads = 1, $workers workers, debug (optimized) build"
+printf '\n[learner]\nthreads = %s\n' "$threads" >>"$tmp/spec.toml"
+echo "stirl: examples/irl/hopper_st_irl.toml with irl.iterations = $iterations, learner.threads = $threads, $workers workers, debug (optimized) build"
 start=$(date +%s)
 if ! "$stirl" run "$tmp/spec.toml" --workers "$workers" --data-dir "$tmp/data" >"$tmp/run.log" 2>&1; then
     tail -30 "$tmp/run.log" >&2

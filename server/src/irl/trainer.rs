@@ -27,6 +27,21 @@ pub struct IrlLosses {
     pub reward: f64,
     /// Mean `r_θ` over the last step's background states, when they are on.
     pub background: Option<f64>,
+    /// Where `r_θ` stands after the reward steps (f-IRL loop only).
+    pub probe: Option<RewardProbe>,
+}
+
+/// `r_θ` after an iteration's reward steps, on the states the iteration saw: whether
+/// the reward tells the expert from the agent, and how much of it sits at its bound,
+/// where it has no gradient (docs/algorithms.md §6).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RewardProbe {
+    /// Mean `r_θ` over every expert state.
+    pub expert: f64,
+    /// Mean `r_θ` over this iteration's agent states.
+    pub agent: f64,
+    /// Fraction of those expert and agent states with `|r_θ| ≥ 0.99 · bound`.
+    pub at_bound: f64,
 }
 
 /// Wall-clock seconds of one `iterate`: the critic fit (with `W_est`), then the reward steps.
@@ -123,8 +138,20 @@ impl IrlTrainer {
             for _ in 0..self.settings.reward_steps_per_iter {
                 (losses.reward, losses.background) = self.reward_step(&agent, rng);
             }
+            losses.probe = Some(self.probe(&agent));
         });
         (losses, IrlTimes { critic_s, reward_s })
+    }
+
+    fn probe(&self, agent: &Tensor) -> RewardProbe {
+        tch::no_grad(|| {
+            let expert = self.reward.forward(&self.flat_expert());
+            let agent = self.reward.forward(&agent.flatten(0, 1));
+            let both = Tensor::cat(&[&expert, &agent], 0);
+            let at_bound = both.abs().ge(0.99 * OUTPUT_CLAMP).to_kind(Kind::Float).mean(Kind::Float);
+            let scalar = |t: Tensor| f64::try_from(t).unwrap_or(f64::NAN);
+            RewardProbe { expert: scalar(expert.mean(Kind::Float)), agent: scalar(agent.mean(Kind::Float)), at_bound: scalar(at_bound) }
+        })
     }
 
     fn rows(&self, states: &Tensor, n: usize, rng: &mut impl Rng) -> Tensor {
@@ -133,29 +160,33 @@ impl IrlTrainer {
         states.index_select(0, &Tensor::from_slice(&idx).to_device(self.device))
     }
 
+    /// `disc_iters` steps of the critic (or discriminator); returns the last step's loss.
+    /// Each step scores agent and expert rows in one forward pass, and only the last
+    /// loss is read back to the host.
     fn fit_critic(&mut self, agent: &Tensor, rng: &mut impl Rng) -> f64 {
         let expert = self.flat_expert();
         let batch = self.settings.disc_batch as usize;
-        let mut last = f64::NAN;
+        let mut loss = Tensor::from(f64::NAN);
         for _ in 0..self.settings.disc_iters {
             let e = self.rows(&expert, batch, rng);
             let a = self.rows(agent, batch, rng);
-            let loss = match (self.settings.algorithm, self.settings.constraint) {
-                (Algorithm::StIrl, Constraint::WeightClip) => critic_loss(&self.critic.forward(&a), &self.critic.forward(&e)),
+            let scores = self.critic.forward(&Tensor::cat(&[&a, &e], 0));
+            let (agent_scores, expert_scores) = (scores.narrow(0, 0, batch as i64), scores.narrow(0, batch as i64, batch as i64));
+            loss = match (self.settings.algorithm, self.settings.constraint) {
+                (Algorithm::StIrl, Constraint::WeightClip) => critic_loss(&agent_scores, &expert_scores),
                 (Algorithm::StIrl, Constraint::GradientPenalty) => {
                     let eps = random::uniform(rng, &[batch as i64], self.device);
                     let critic = &self.critic;
-                    critic_loss(&critic.forward(&a), &critic.forward(&e)) + self.settings.critic.lambda * gradient_penalty(|x| critic.forward(x), &e, &a, &eps)
+                    critic_loss(&agent_scores, &expert_scores) + self.settings.critic.lambda * gradient_penalty(|x| critic.forward(x), &e, &a, &eps)
                 }
-                _ => bce_loss(&self.critic.forward(&e), &self.critic.forward(&a)),
+                _ => bce_loss(&expert_scores, &agent_scores),
             };
             self.critic_opt.minimize(&loss);
             if self.settings.algorithm == Algorithm::StIrl && self.settings.constraint == Constraint::WeightClip {
                 clip_weights(self.critic_opt.params(), self.settings.critic.clip);
             }
-            last = f64::try_from(&loss).unwrap_or(f64::NAN);
         }
-        last
+        f64::try_from(&loss).unwrap_or(f64::NAN)
     }
 
     /// The covariance sample: the agent's trajectories, plus (f-IRL's quirk)
@@ -342,6 +373,22 @@ mod tests {
         }
         // Expert rewards -5, 2, 7: mean 4/3, so weight 3 gives 3 · 16/9 = 16/3.
         assert!((f64::try_from(level_penalty(&rewards, 3.0)).unwrap() - 16.0 / 3.0).abs() < 1e-5);
+    }
+
+    /// `r_θ(s) = clamp(5 · relu(s), ±10)`: expert states 1, 2, 3 score 5, 10, 10 and agent
+    /// states -1, 0.5, 4 score 0, 2.5, 10; three of the six sit at the bound.
+    #[test]
+    fn the_reward_probe_reports_means_and_the_share_at_the_bound() {
+        let s = settings("[reward]\nbound = \"clamp\"\nhidden = 1\n");
+        let trainer = IrlTrainer::new(s, Tensor::from_slice(&[1.0f32, 2.0, 3.0]).view([1, 3, 1]), Device::Cpu);
+        let vars = trainer.reward_vs.variables();
+        for (name, value) in [("fc1.weight", 1.0), ("fc1.bias", 0.0), ("fc2.weight", 1.0), ("fc2.bias", 0.0), ("fc3.weight", 5.0), ("fc3.bias", 0.0)] {
+            let mut var = vars[name].shallow_clone();
+            let _ = tch::no_grad(|| var.fill_(value));
+        }
+        let p = trainer.probe(&Tensor::from_slice(&[-1.0f32, 0.5, 4.0]).view([1, 3, 1]));
+        assert!((p.expert - 25.0 / 3.0).abs() < 1e-5 && (p.agent - 12.5 / 3.0).abs() < 1e-5, "{p:?}");
+        assert_eq!(p.at_bound, 0.5);
     }
 
     /// Expert states at s = +1 and agent states at s = -1 say nothing about s = ±3.
