@@ -2,12 +2,12 @@
 examples/sac/hopper.toml, with the same evaluation schedule.
 
 tests/test_slow_hopper.py trains stirl's SAC for 100k env steps at the SB3 / rl-zoo defaults
-(docs/algorithms.md §2) and asks for a deterministic eval return >= 1500. This runs SB3's own SAC
+(docs/algorithms.md §2) beside this script on the same seed, and asks for stirl's mean best eval
+return over seeds 0, 1 and 2 to be at least 0.9x SB3's. This runs SB3's own SAC
 on the same budget and settings (hidden 256-256, lr 3e-4, batch 256, buffer 1e6, gamma 0.99,
 tau 0.005, automatic entropy coefficient from 1.0 toward -|A|, 10 000 uniform random steps,
 one gradient step per env step), and evaluates it the same way: every 10 000 env steps, 10
-deterministic episodes on a separate env. It tells whether a best return under 1500 is the
-budget's or stirl's.
+deterministic episodes on a separate env.
 
 Prints one line per evaluation and a last line ``sb3 hopper seed=... best=... evals=[...]
 seconds=...``. Run it with .bench-venv's python (bench/setup_venv.sh makes it).
