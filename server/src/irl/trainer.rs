@@ -27,14 +27,14 @@ pub struct IrlLosses {
     pub reward: f64,
     /// Mean `r_θ` over the last step's background states, when they are on.
     pub background: Option<f64>,
-    /// Where `r_θ` stands after the reward steps (f-IRL loop only).
-    pub probe: Option<RewardProbe>,
+    /// Where `r_θ` stands after the reward steps.
+    pub probe: RewardProbe,
 }
 
 /// `r_θ` after an iteration's reward steps, on the states the iteration saw: whether
 /// the reward tells the expert from the agent, and how much of it sits at its bound,
 /// where it has no gradient (docs/algorithms.md §6).
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct RewardProbe {
     /// Mean `r_θ` over every expert state.
     pub expert: f64,
@@ -138,8 +138,8 @@ impl IrlTrainer {
             for _ in 0..self.settings.reward_steps_per_iter {
                 (losses.reward, losses.background) = self.reward_step(&agent, rng);
             }
-            losses.probe = Some(self.probe(&agent));
         });
+        losses.probe = self.probe(&agent);
         (losses, IrlTimes { critic_s, reward_s })
     }
 

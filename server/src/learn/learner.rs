@@ -423,11 +423,9 @@ impl<'a> Learner<'a> {
             self.log.scalar("irl/background_reward", self.steps, b)?;
         }
         self.log.scalar("losses/reward", self.steps, last.reward)?;
-        if let Some(p) = last.probe {
-            self.log.scalar("irl/reward_expert", self.steps, p.expert)?;
-            self.log.scalar("irl/reward_agent", self.steps, p.agent)?;
-            self.log.scalar("irl/reward_at_bound", self.steps, p.at_bound)?;
-        }
+        self.log.scalar("irl/reward_expert", self.steps, last.probe.expert)?;
+        self.log.scalar("irl/reward_agent", self.steps, last.probe.agent)?;
+        self.log.scalar("irl/reward_at_bound", self.steps, last.probe.at_bound)?;
         if iteration >= settings.iterations {
             let policy = self.push_policy()?;
             self.evals.final_version = Some(policy.version);
