@@ -219,12 +219,18 @@ def wait_for(predicate, timeout: float, what: str, interval: float = 0.2):
     raise AssertionError(f"timed out after {timeout} s waiting for {what}")
 
 
-def cli(server: Server | None, *args: str, timeout: float = 120) -> subprocess.CompletedProcess:
+def cli_env(server: Server | None = None) -> dict[str, str]:
+    """The environment the `stirl` CLI runs in: the caller's, the server's client settings,
+    and the test venv first on PATH (embedded mode starts `stirl-worker` from it)."""
     env = dict(os.environ)
     if server is not None:
         env.update(server.client_env())
     env["PATH"] = f"{_venv_bin()}:{env['PATH']}"
-    return subprocess.run([str(BIN / "stirl"), *args], capture_output=True, text=True, timeout=timeout, env=env)
+    return env
+
+
+def cli(server: Server | None, *args: str, timeout: float = 120) -> subprocess.CompletedProcess:
+    return subprocess.run([str(BIN / "stirl"), *args], capture_output=True, text=True, timeout=timeout, env=cli_env(server))
 
 
 def study_report(tmp_path: Path, *args: str, timeout: float) -> dict:

@@ -16,7 +16,7 @@ from pathlib import Path
 
 import pytest
 
-from conftest import BIN, EXAMPLES, ROOT, _venv_bin, read_jsonl
+from conftest import BIN, EXAMPLES, ROOT, cli_env, read_jsonl
 from specs import edit_spec
 
 SEEDS = (0, 1, 2)
@@ -36,13 +36,12 @@ def _pair(tmp_path: Path, seed: int, python: Path) -> tuple[float, float]:
     spec = tmp_path / f"hopper-{seed}.toml"
     spec.write_text(edit_spec(EXAMPLES / "sac" / "hopper.toml", {"seed": seed}))
     data = tmp_path / f"data-{seed}"
-    env = dict(os.environ, PATH=f"{_venv_bin()}:{os.environ['PATH']}")
     stirl = subprocess.Popen(
         [str(BIN / "stirl"), "run", str(spec), "--workers", "1", "--data-dir", str(data)],
         stdout=subprocess.DEVNULL,
         stderr=subprocess.PIPE,
         text=True,
-        env=env,
+        env=cli_env(),
     )
     sb3 = subprocess.run(
         [str(python), str(ROOT / "bench" / "sb3_hopper_100k.py"), "--seed", str(seed)],

@@ -149,8 +149,12 @@ impl IrlTrainer {
             let agent = self.reward.forward(&agent.flatten(0, 1));
             let both = Tensor::cat(&[&expert, &agent], 0);
             let at_bound = both.abs().ge(0.99 * OUTPUT_CLAMP).to_kind(Kind::Float).mean(Kind::Float);
-            let scalar = |t: Tensor| f64::try_from(t).unwrap_or(f64::NAN);
-            RewardProbe { expert: scalar(expert.mean(Kind::Float)), agent: scalar(agent.mean(Kind::Float)), at_bound: scalar(at_bound) }
+            // One read back to the host for the three figures.
+            let figures = Tensor::stack(&[expert.mean(Kind::Float), agent.mean(Kind::Float), at_bound], 0);
+            match Vec::<f64>::try_from(figures.to_kind(Kind::Double)).as_deref() {
+                Ok(&[expert, agent, at_bound]) => RewardProbe { expert, agent, at_bound },
+                _ => RewardProbe { expert: f64::NAN, agent: f64::NAN, at_bound: f64::NAN },
+            }
         })
     }
 
