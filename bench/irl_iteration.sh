@@ -2,13 +2,14 @@
 # Benchmark (d): seconds per ST-IRL-WC iteration on Hopper-v5 at f-IRL's settings,
 # split by phase, against Stable-Baselines3's SAC's seconds per 1 000 env steps.
 #
-#   bash bench/irl_iteration.sh [--iterations N] [--sb3-steps S] [--workers W] [--threads L] [--keep]
+#   bash bench/irl_iteration.sh [--iterations N] [--sb3-steps S] [--workers W] [--threads L] [--device D] [--keep]
 #
 # Runs `stirl run` (embedded server, W local workers) on a copy of
 # examples/irl/hopper_st_irl.toml cut to N iterations (default 3) with
-# learner.threads = L (default 1), reads the job's time/* metric rows (bench/irl_times.py), then
+# learner.threads = L (default 1) and learner.device = D (default cpu; "cuda" needs a CUDA
+# build, docs/operations.md "A GPU learner"), reads the job's time/* metric rows (bench/irl_times.py), then
 # times SB3's SAC.learn at the same SAC settings over S steps after learning starts
-# (bench/sb3_sac_steps.py, 1 torch thread). The expert dataset is 1 trajectory of
+# (bench/sb3_sac_steps.py, 1 torch thread, on the same device). The expert dataset is 1 trajectory of
 # 1 000 Hopper-v5 states under uniform random actions (reset when the env
 # terminates), imported with `stirl datasets import`: timing does not depend on
 # the expert's quality. Needs the SB3 venv ($BENCH_VENV, default .bench-venv; bench/setup_venv.sh).
@@ -23,6 +24,7 @@ iterations=3
 sb3_steps=3000
 workers=2
 threads=1
+device=cpu
 keep=0
 while [[ $# -gt 0 ]]; do
     case "$1" in
@@ -30,8 +32,9 @@ while [[ $# -gt 0 ]]; do
         --sb3-steps) sb3_steps="$2"; shift 2 ;;
         --workers) workers="$2"; shift 2 ;;
         --threads) threads="$2"; shift 2 ;;
+        --device) device="$2"; shift 2 ;;
         --keep) keep=1; shift ;;
-        *) echo "usage: $0 [--iterations N] [--sb3-steps S] [--workers W] [--threads L] [--keep]" >&2; exit 2 ;;
+        *) echo "usage: $0 [--iterations N] [--sb3-steps S] [--workers W] [--threads L] [--device D] [--keep]" >&2; exit 2 ;;
     esac
 done
 
@@ -93,8 +96,8 @@ echo "expert: dataset $dataset, 1 trajectory of 1000 Hopper-v5 states under unif
 
 sed -e "s/^dataset = .*/dataset = \"$dataset\"/" -e "s/^iterations = .*/iterations = $iterations/" \
     examples/irl/hopper_st_irl.toml >"$tmp/spec.toml"
-printf '\n[learner]\nthreads = %s\n' "$threads" >>"$tmp/spec.toml"
-echo "stirl: examples/irl/hopper_st_irl.toml with irl.iterations = $iterations, learner.threads = $threads, $workers workers, debug (optimized) build"
+printf '\n[learner]\nthreads = %s\ndevice = "%s"\n' "$threads" "$device" >>"$tmp/spec.toml"
+echo "stirl: examples/irl/hopper_st_irl.toml with irl.iterations = $iterations, learner.threads = $threads, learner.device = $device, $workers workers, debug (optimized) build"
 start=$(date +%s)
 if ! "$stirl" run "$tmp/spec.toml" --workers "$workers" --data-dir "$tmp/data" >"$tmp/run.log" 2>&1; then
     tail -30 "$tmp/run.log" >&2
@@ -104,7 +107,7 @@ fi
 echo "stirl run: $(( $(date +%s) - start )) s wall in all (job start, $iterations iterations, final eval)"
 metrics="$(ls "$tmp"/data/runs/*/metrics.jsonl | head -1)"
 
-sb3_line="$("$venv/bin/python" bench/sb3_sac_steps.py --steps "$sb3_steps" --threads 1)"
+sb3_line="$("$venv/bin/python" bench/sb3_sac_steps.py --steps "$sb3_steps" --threads 1 --device "$device")"
 sb3="$(sed -n 's/.*seconds_per_1000_steps=\([0-9.]*\).*/\1/p' <<<"$sb3_line")"
 echo "$sb3_line"
 python3 bench/irl_times.py "$metrics" "$sb3"

@@ -1,8 +1,8 @@
 """The Stable-Baselines3 SAC that the benchmarks measure stirl against, built in one place.
 
 Every comparison uses Hopper-v5, 256-256 networks, a 1e6 buffer, gamma 0.99, tau 0.005 with a
-target update every step, and one gradient step per env step, on the CPU; the scripts differ
-only in the arguments here. Run with .bench-venv's python (bench/setup_venv.sh makes it).
+target update every step, and one gradient step per env step, on the CPU unless `device` names
+a GPU; the scripts differ only in the arguments here. Run with .bench-venv's python (bench/setup_venv.sh makes it).
 """
 
 from __future__ import annotations
@@ -11,7 +11,7 @@ import gymnasium as gym
 from stable_baselines3 import SAC
 
 
-def hopper_sac(*, seed: int, lr: float, batch_size: int, learning_starts: int, ent_coef: float | str, target_entropy: float | str = "auto") -> SAC:
+def hopper_sac(*, seed: int, lr: float, batch_size: int, learning_starts: int, ent_coef: float | str, target_entropy: float | str = "auto", device: str = "cpu") -> SAC:
     """`ent_coef` is a fixed coefficient or SB3's "auto_<initial>"; `target_entropy` "auto" is -|A|."""
     return SAC(
         "MlpPolicy",
@@ -28,7 +28,7 @@ def hopper_sac(*, seed: int, lr: float, batch_size: int, learning_starts: int, e
         target_update_interval=1,
         target_entropy=target_entropy,
         policy_kwargs={"net_arch": [256, 256]},
-        device="cpu",
+        device=device,
         seed=seed,
         verbose=0,
     )

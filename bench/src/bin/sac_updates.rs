@@ -5,14 +5,17 @@
 //! ring (capacity 1e6) holds 10 000 random transitions; each timed update samples
 //! its own minibatch from it, as SB3's `train` does, then runs [`Sac::update`].
 //!
-//! Prints one line: `stirl updates_per_s=… updates=… seconds=… threads=…`.
+//! `--device cuda` runs the networks on a GPU (a CUDA build of libtorch; docs/operations.md,
+//! "A GPU learner"): each sampled minibatch is copied to it, as the learner does.
+//!
+//! Prints one line: `stirl updates_per_s=… updates=… seconds=… threads=… batch=… device=…`.
 
 use clap::Parser;
 use rand::{rngs::StdRng, Rng, SeedableRng};
 use std::time::Instant;
 use stirl_server::learn::replay::{ReplayRing, Rows};
 use stirl_server::learn::sac::{Sac, SacConfig};
-use tch::Device;
+use stirl_server::spec::parse_device;
 
 const OBS_DIM: usize = 11;
 const ACT_DIM: usize = 3;
@@ -37,6 +40,9 @@ struct Args {
     /// Seed of the replay contents, the minibatch draws and libtorch.
     #[arg(long, default_value_t = 0)]
     seed: u64,
+    /// Where the networks live: "cpu", "cuda" or "cuda:N".
+    #[arg(long, default_value = "cpu")]
+    device: String,
 }
 
 fn uniform(rng: &mut StdRng, n: usize, lo: f32, hi: f32) -> Vec<f32> {
@@ -50,6 +56,10 @@ static GLOBAL: tikv_jemallocator::Jemalloc = tikv_jemallocator::Jemalloc;
 
 fn main() {
     let args = Args::parse();
+    let device = parse_device(&args.device).unwrap_or_else(|e| {
+        eprintln!("sac_updates: --device: {e}");
+        std::process::exit(2)
+    });
     if let Some(n) = args.threads {
         tch::set_num_threads(n);
     }
@@ -66,10 +76,12 @@ fn main() {
 
     let config =
         SacConfig { hidden: vec![256, 256], lr: 3e-4, gamma: 0.99, tau: 0.005, fixed_alpha: None, initial_alpha: 1.0, target_entropy: -(ACT_DIM as f64) };
-    let mut sac = Sac::new(config, OBS_DIM as i64, ACT_DIM as i64, Device::Cpu);
+    let mut sac = Sac::new(config, OBS_DIM as i64, ACT_DIM as i64, device);
 
+    // Each update reads its losses to the host, which waits for the GPU, so the clock
+    // covers every kernel.
     let mut step = |rng: &mut StdRng| {
-        let batch = ring.sample(args.batch, rng);
+        let batch = ring.sample(args.batch, rng).to_device(device);
         let rewards = batch.rewards.shallow_clone();
         sac.update(&batch, &rewards, rng)
     };
@@ -87,11 +99,12 @@ fn main() {
         assert!(l.qf.is_finite() && l.actor.is_finite(), "non-finite losses: {l:?}");
     }
     println!(
-        "stirl updates_per_s={:.1} updates={} seconds={:.3} threads={} batch={}",
+        "stirl updates_per_s={:.1} updates={} seconds={:.3} threads={} batch={} device={}",
         args.updates as f64 / seconds,
         args.updates,
         seconds,
         tch::get_num_threads(),
-        args.batch
+        args.batch,
+        args.device
     );
 }

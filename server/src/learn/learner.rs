@@ -290,14 +290,7 @@ impl<'a> Learner<'a> {
     }
 
     fn update(&mut self) -> Result<(), LearnError> {
-        let batch = self.ring.sample(self.job.spec.sac.batch_size as usize, &mut self.rng);
-        let batch = super::replay::Sample {
-            obs: batch.obs.to_device(self.device),
-            actions: batch.actions.to_device(self.device),
-            rewards: batch.rewards.to_device(self.device),
-            next_obs: batch.next_obs.to_device(self.device),
-            terminated: batch.terminated.to_device(self.device),
-        };
+        let batch = self.ring.sample(self.job.spec.sac.batch_size as usize, &mut self.rng).to_device(self.device);
         // IRL and transfer jobs relabel with the learned reward, scoring the state the
         // action was taken in (f-IRL's `prev_obs` convention); the env's reward is unused.
         let rewards = match (&self.irl, &mut self.adversarial, &self.frozen_reward) {

@@ -38,6 +38,19 @@ pub struct Sample {
     pub terminated: Tensor,
 }
 
+impl Sample {
+    /// The same minibatch on `device` (the ring lives in host memory; the learner may not).
+    pub fn to_device(&self, device: tch::Device) -> Sample {
+        Sample {
+            obs: self.obs.to_device(device),
+            actions: self.actions.to_device(device),
+            rewards: self.rewards.to_device(device),
+            next_obs: self.next_obs.to_device(device),
+            terminated: self.terminated.to_device(device),
+        }
+    }
+}
+
 impl ReplayRing {
     pub fn new(capacity: usize, obs_dim: usize, act_dim: usize) -> Self {
         assert!(capacity > 0, "replay capacity must be positive");
