@@ -48,7 +48,7 @@ fi
 if [ -x target/debug/stirl ]; then
   echo "setup: building the Rust workspace (incremental)"
 else
-  echo "setup: building the Rust workspace: about 15 minutes on 2 cores the first time, silent until done"
+  echo "setup: building the Rust workspace: about 10 minutes on 2 cores the first time, silent until done"
 fi
 cargo build --workspace --bins --quiet
 echo "setup: done"
