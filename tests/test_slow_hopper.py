@@ -4,7 +4,7 @@ For each of seeds 0, 1 and 2, stirl runs examples/sac/hopper.toml (the SB3 / rl-
 100k env steps, 1 worker, 1 learner thread) while bench/sb3_hopper_100k.py trains SB3's SAC at
 the same settings and evaluation schedule beside it: two runs at a time, so both see the same
 load. stirl's mean best eval return over the three seeds must be at least 0.9 × SB3's.
-About 1 h on 2 cores. Needs the SB3 venv (bash bench/setup_venv.sh; $BENCH_VENV, default
+1 to 2 h on 2 cores. Needs the SB3 venv (bash bench/setup_venv.sh; $BENCH_VENV, default
 .bench-venv). Run: scripts/test.sh --slow -k hopper"""
 
 from __future__ import annotations
