@@ -32,13 +32,15 @@ while [[ $# -gt 0 ]]; do
 done
 
 bash bench/setup_venv.sh >&2
-cargo build --release -q -p stirl-bench >&2
+# The dev profile (optimized, bench/README.md "Release against the debug build"):
+# a release build is no faster here and takes about 20 more minutes to make.
+cargo build -q -p stirl-bench >&2
 
 echo "machine: nproc=$(nproc) cpu=\"$(grep -m1 'model name' /proc/cpuinfo | cut -d: -f2- | sed 's/^ *//')\" loadavg=$(cut -d' ' -f1 /proc/loadavg)"
 # With every core busy, OpenMP's spinning barriers make other load ruinous
 # (10x slower runs): benchmark on an otherwise idle machine, and look at loadavg.
 
-stirl_line="$(./target/release/sac_updates --updates "$updates" --warmup "$warmup" --threads "$threads" --batch "$batch" --device "$device")"
+stirl_line="$(./target/debug/sac_updates --updates "$updates" --warmup "$warmup" --threads "$threads" --batch "$batch" --device "$device")"
 echo "$stirl_line"
 sb3_line="$("$venv/bin/python" bench/sb3_sac_updates.py --updates "$updates" --warmup "$warmup" --threads "$threads" --batch "$batch" --device "$device")"
 echo "$sb3_line"
