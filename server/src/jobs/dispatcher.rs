@@ -130,7 +130,9 @@ fn assign_collectors(pool: &mut WorkerPool, jobs: &[Arc<JobRuntime>]) {
             .filter(|j| w.env_ids.contains(&j.spec.env))
             .filter(|j| j.spec.rollout.max_workers == 0 || count(pool, &j.id) < j.spec.rollout.max_workers as usize)
             .collect();
-        let Some(best) = candidates.iter().min_by_key(|j| (count(pool, &j.id), j.id.clone())) else { continue };
+        // The fewest workers first, then the oldest job: with more jobs than workers a
+        // job waits only for those submitted before it, never for newer ones.
+        let Some(best) = candidates.iter().min_by_key(|j| (count(pool, &j.id), j.submitted_ms, j.id.clone())) else { continue };
         let (movable, surplus) = match &current {
             None => (true, false),
             Some((job_id, _)) if !learning.iter().any(|j| &j.id == job_id) => (true, false),
@@ -276,5 +278,57 @@ fn assign_rollouts(pool: &mut WorkerPool, jobs: &[Arc<JobRuntime>]) {
             w.pending.insert(task_id, Pending::Rollout { job_id: job.id.clone(), request, received: 0 });
             lock(&job.rollouts).pop_front();
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::spec::{parse_toml, resolve};
+    use std::collections::HashMap;
+
+    /// A learning rl job on Pendulum-v1 submitted at `submitted_ms`; the receiver stands
+    /// for its learner thread.
+    fn learning_job(id: &str, submitted_ms: i64) -> (Arc<JobRuntime>, std::sync::mpsc::Receiver<crate::learn::link::LearnerMsg>) {
+        let spec = resolve(&parse_toml("kind = \"rl\"\nenv = \"Pendulum-v1\"\n").unwrap(), None).unwrap();
+        let job = Arc::new(JobRuntime::new(id.into(), spec, submitted_ms));
+        let (tx, rx) = std::sync::mpsc::channel();
+        *lock(&job.learner) = Some(tx);
+        (job, rx)
+    }
+
+    fn worker(outbox: super::super::workers::Outbox) -> Worker {
+        Worker {
+            worker_id: "w".into(),
+            incarnation: "i".into(),
+            env_ids: ["Pendulum-v1".to_string()].into(),
+            max_envs: 1,
+            outbox,
+            last_seen: Instant::now(),
+            collect: None,
+            pending: HashMap::new(),
+            sent_versions: HashMap::new(),
+        }
+    }
+
+    /// With more jobs than workers, a job must not wait behind one submitted after it
+    /// (job ids are random, so ordering by id let a late job jump the queue).
+    #[test]
+    fn a_free_worker_goes_to_the_oldest_job_whatever_the_ids() {
+        let (older, _a) = learning_job("j-ffff", 1_000);
+        let (newer, _b) = learning_job("j-0000", 2_000);
+        let mut pool = WorkerPool::default();
+        let (tx, _outbox) = tokio::sync::mpsc::channel(8);
+        pool.add(worker(tx));
+        assign_collectors(&mut pool, &[newer.clone(), older.clone()]);
+        let [w] = pool.workers.values().collect::<Vec<_>>()[..] else { panic!("one worker") };
+        assert_eq!(w.collect.as_ref().map(|c| c.job_id.as_str()), Some("j-ffff"));
+        // A second worker then goes to the job that has none.
+        let (tx2, _outbox2) = tokio::sync::mpsc::channel(8);
+        pool.add(worker(tx2));
+        assign_collectors(&mut pool, &[newer, older]);
+        let mut held: Vec<_> = pool.workers.values().filter_map(|w| w.collect.as_ref().map(|c| c.job_id.clone())).collect();
+        held.sort();
+        assert_eq!(held, ["j-0000", "j-ffff"]);
     }
 }

@@ -21,6 +21,9 @@ pub struct JobRuntime {
     pub describing: Mutex<Option<u64>>,
     /// Why the job has not started yet, shown as its reason while it is queued.
     pub waiting: Mutex<String>,
+    /// When the job was submitted (ms since the Unix epoch): the dispatcher serves
+    /// the oldest job first among those with the fewest workers.
+    pub submitted_ms: i64,
 }
 
 impl std::ops::Deref for JobRuntime {
@@ -31,11 +34,11 @@ impl std::ops::Deref for JobRuntime {
 }
 
 impl JobRuntime {
-    pub fn new(id: String, spec: ResolvedSpec) -> Self {
-        Self::with_link(JobLink::new(id, spec, None))
+    pub fn new(id: String, spec: ResolvedSpec, submitted_ms: i64) -> Self {
+        Self::with_link(JobLink::new(id, spec, None), submitted_ms)
     }
 
-    fn with_link(link: JobLink) -> Self {
+    fn with_link(link: JobLink, submitted_ms: i64) -> Self {
         let progress = Progress { total_env_steps: link.spec.total_env_steps, ..Default::default() };
         Self {
             link: Arc::new(link),
@@ -45,13 +48,14 @@ impl JobRuntime {
             events: broadcast::channel(256).0,
             describing: Mutex::new(None),
             waiting: Mutex::new(String::new()),
+            submitted_ms,
         }
     }
 
     /// A job picked up again from a checkpoint: the counters continue from it, so
     /// the dispatcher grants only the steps still missing.
-    pub fn resumed(id: String, spec: ResolvedSpec, folder: std::path::PathBuf, state: &crate::learn::resume::ResumeState) -> Self {
-        let job = Self::with_link(JobLink::new(id, spec, Some(folder)));
+    pub fn resumed(id: String, spec: ResolvedSpec, submitted_ms: i64, folder: std::path::PathBuf, state: &crate::learn::resume::ResumeState) -> Self {
+        let job = Self::with_link(JobLink::new(id, spec, Some(folder)), submitted_ms);
         job.counters.received.store(state.steps, Ordering::Relaxed);
         job.counters.updates.store(state.updates, Ordering::Relaxed);
         if let Some(irl) = job.spec.irl.as_ref().filter(|i| !i.algorithm.is_adversarial()) {

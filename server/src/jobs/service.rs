@@ -103,11 +103,11 @@ impl Service {
             Some(folder) => {
                 let state = crate::learn::resume::read_state(&folder).map_err(|e| e.to_string())?;
                 tracing::info!(job = %row.id, env_steps = state.steps, "resuming from {}", folder.display());
-                JobRuntime::resumed(row.id.clone(), spec, folder, &state)
+                JobRuntime::resumed(row.id.clone(), spec, row.created_ms, folder, &state)
             }
             None => {
                 tracing::info!(job = %row.id, "restarting from the beginning (no checkpoint yet)");
-                JobRuntime::new(row.id.clone(), spec)
+                JobRuntime::new(row.id.clone(), spec, row.created_ms)
             }
         };
         lock(&self.jobs).insert(row.id.clone(), Arc::new(runtime));
@@ -193,7 +193,7 @@ impl Service {
         self.registry.insert_job(&row)?;
         self.registry.put_artifact(&ArtifactRow { job_id: id.clone(), name: "spec.toml".into(), kind: "spec".into(), size_bytes: toml.len() as u64 })?;
         tracing::info!(job = %id, env = %spec.env, "job submitted");
-        lock(&self.jobs).insert(id.clone(), Arc::new(JobRuntime::new(id.clone(), spec)));
+        lock(&self.jobs).insert(id.clone(), Arc::new(JobRuntime::new(id.clone(), spec, now)));
         self.wake.notify_one();
         self.job(&id)
     }
