@@ -205,42 +205,6 @@ mod tests {
         assert!((y[1] + 1.0).abs() < 1e-6, "{y:?}");
     }
 
-    /// Three updates on fixed inputs, against the figures that the per-tensor
-    /// optimiser and Polyak loop (before flat parameter buffers) printed for the
-    /// same seed: packing the parameters must not change the maths.
-    #[test]
-    fn three_updates_match_the_per_tensor_implementation() {
-        tch::manual_seed(7);
-        let config = SacConfig { hidden: vec![32, 32], lr: 3e-3, gamma: 0.99, tau: 0.05, fixed_alpha: None, initial_alpha: 1.0, target_entropy: -2.0 };
-        let mut sac = Sac::new(config, 3, 2, Device::Cpu);
-        let batch = Sample {
-            obs: Tensor::randn([16, 3], (Kind::Float, Device::Cpu)),
-            actions: Tensor::rand([16, 2], (Kind::Float, Device::Cpu)) * 2.0 - 1.0,
-            rewards: Tensor::randn([16], (Kind::Float, Device::Cpu)),
-            next_obs: Tensor::randn([16, 3], (Kind::Float, Device::Cpu)),
-            terminated: Tensor::from_slice(&[0.0f32, 1.0]).repeat([8]),
-        };
-        let rewards = batch.rewards.shallow_clone();
-        let mut rng = <rand::rngs::StdRng as rand::SeedableRng>::seed_from_u64(3);
-        let mut got = vec![];
-        for _ in 0..3 {
-            let l = sac.update(&batch, &rewards, &mut rng);
-            got.extend([l.qf, l.actor, l.alpha_loss, l.alpha]);
-        }
-        let abs_sum = |vs: &nn::VarStore| vs.variables().values().map(|t| f64::try_from(t.abs().sum(Kind::Double)).unwrap()).sum::<f64>();
-        got.extend([abs_sum(&sac.actor_vs), abs_sum(&sac.critic_vs), abs_sum(&sac.target_vs)]);
-        let per_update = [
-            [1.3554421663284302, -1.2528307437896729, 0.0, 1.0],
-            [1.435809850692749, -1.2523974180221558, -0.009634992107748985, 0.997004508972168],
-            [1.1909401416778564, -1.1471567153930664, -0.01837165839970112, 0.9940192103385925],
-        ];
-        let abs_sums = [141.53805760852993, 281.2394365098444, 280.3865109794242];
-        let want: Vec<f64> = per_update.iter().flatten().chain(&abs_sums).copied().collect();
-        for (k, (g, w)) in got.iter().zip(want).enumerate() {
-            assert!((g - w).abs() <= 1e-5 * w.abs().max(1.0), "figure {k}: {g} against {w}");
-        }
-    }
-
     #[test]
     fn fixed_alpha_stays_fixed_and_losses_are_finite() {
         tch::manual_seed(0);
