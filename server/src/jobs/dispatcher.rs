@@ -297,7 +297,7 @@ mod tests {
         (job, rx)
     }
 
-    fn worker(outbox: super::super::workers::Outbox) -> Worker {
+    fn worker(outbox: crate::jobs::workers::Outbox) -> Worker {
         Worker {
             worker_id: "w".into(),
             incarnation: "i".into(),
