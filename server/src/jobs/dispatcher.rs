@@ -285,7 +285,6 @@ fn assign_rollouts(pool: &mut WorkerPool, jobs: &[Arc<JobRuntime>]) {
 mod tests {
     use super::*;
     use crate::spec::{parse_toml, resolve};
-    use std::collections::HashMap;
 
     /// A learning rl job on Pendulum-v1 submitted at `submitted_ms`; the receiver stands
     /// for its learner thread.
@@ -297,20 +296,6 @@ mod tests {
         (job, rx)
     }
 
-    fn worker(outbox: crate::jobs::workers::Outbox) -> Worker {
-        Worker {
-            worker_id: "w".into(),
-            incarnation: "i".into(),
-            env_ids: ["Pendulum-v1".to_string()].into(),
-            max_envs: 1,
-            outbox,
-            last_seen: Instant::now(),
-            collect: None,
-            pending: HashMap::new(),
-            sent_versions: HashMap::new(),
-        }
-    }
-
     /// With more jobs than workers, a job must not wait behind one submitted after it
     /// (job ids are random, so ordering by id let a late job jump the queue).
     #[test]
@@ -319,13 +304,13 @@ mod tests {
         let (newer, _b) = learning_job("j-0000", 2_000);
         let mut pool = WorkerPool::default();
         let (tx, _outbox) = tokio::sync::mpsc::channel(8);
-        pool.add(worker(tx));
+        pool.add(Worker::for_test("Pendulum-v1", tx));
         assign_collectors(&mut pool, &[newer.clone(), older.clone()]);
         let [w] = pool.workers.values().collect::<Vec<_>>()[..] else { panic!("one worker") };
         assert_eq!(w.collect.as_ref().map(|c| c.job_id.as_str()), Some("j-ffff"));
         // A second worker then goes to the job that has none.
         let (tx2, _outbox2) = tokio::sync::mpsc::channel(8);
-        pool.add(worker(tx2));
+        pool.add(Worker::for_test("Pendulum-v1", tx2));
         assign_collectors(&mut pool, &[newer, older]);
         let mut held: Vec<_> = pool.workers.values().filter_map(|w| w.collect.as_ref().map(|c| c.job_id.clone())).collect();
         held.sort();

@@ -58,6 +58,22 @@ pub struct Worker {
 }
 
 impl Worker {
+    /// A worker that makes `env` and sends into `outbox`, as the scheduling tests need.
+    #[cfg(test)]
+    pub fn for_test(env: &str, outbox: Outbox) -> Self {
+        Self {
+            worker_id: "w".into(),
+            incarnation: "i".into(),
+            env_ids: [env.to_string()].into(),
+            max_envs: 1,
+            outbox,
+            last_seen: Instant::now(),
+            collect: None,
+            pending: HashMap::new(),
+            sent_versions: HashMap::new(),
+        }
+    }
+
     /// Queues a message; false when the session is gone or too far behind.
     pub fn send(&self, msg: Msg) -> bool {
         self.outbox.try_send(Ok(ServerMessage { msg: Some(msg) })).is_ok()
@@ -121,17 +137,7 @@ mod tests {
     use super::*;
 
     fn worker() -> Worker {
-        Worker {
-            worker_id: "w".into(),
-            incarnation: "i".into(),
-            env_ids: ["Hopper-v5".to_string()].into(),
-            max_envs: 1,
-            outbox: mpsc::channel(1).0,
-            last_seen: Instant::now(),
-            collect: None,
-            pending: HashMap::new(),
-            sent_versions: HashMap::new(),
-        }
+        Worker::for_test("Hopper-v5", mpsc::channel(1).0)
     }
 
     #[test]
