@@ -23,7 +23,7 @@ command -v "$py" >/dev/null || py=python3
 
 check() {
     "$venv/bin/python" - <<'EOF' 2>/dev/null
-import torch, gymnasium, mujoco, stable_baselines3
+import torch, gymnasium, mujoco, safetensors, stable_baselines3
 assert stable_baselines3.__version__.startswith("2.9"), stable_baselines3.__version__
 gymnasium.make("Hopper-v5").close()
 EOF
@@ -47,9 +47,11 @@ pip=("$venv/bin/python" -m pip install --disable-pip-version-check -q)
 # Stable-Baselines3 without its torch requirement, then its own dependencies.
 "${pip[@]}" --no-deps "stable-baselines3==2.9.*"
 "${pip[@]}" "gymnasium[mujoco]" numpy cloudpickle pandas matplotlib
+# For bench/sac_against_sb3.py, which reads stirl's trace.
+"${pip[@]}" safetensors
 
 if ! check; then
-    echo "setup_venv: $venv does not import torch/gymnasium/mujoco/stable_baselines3 2.9" >&2
+    echo "setup_venv: $venv does not import torch/gymnasium/mujoco/safetensors/stable_baselines3 2.9" >&2
     exit 1
 fi
 echo "setup_venv: $venv ready"

@@ -21,6 +21,14 @@ BIN = ROOT / "target" / "debug"
 EXAMPLES = ROOT / "examples"
 
 
+def bench_python() -> Path:
+    """Python of the SB3 venv that the slow comparisons with Stable-Baselines3 need."""
+    python = Path(os.environ.get("BENCH_VENV", ROOT / ".bench-venv")) / "bin" / "python"
+    if not python.exists():
+        pytest.fail(f"{python} is missing: make the SB3 venv with `bash bench/setup_venv.sh`")
+    return python
+
+
 def _venv_bin() -> Path:
     return Path(sys.executable).parent
 

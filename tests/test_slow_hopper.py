@@ -9,26 +9,18 @@ load. stirl's mean best eval return over the three seeds must be at least 0.9 ×
 
 from __future__ import annotations
 
-import os
 import re
 import subprocess
 from pathlib import Path
 
 import pytest
 
-from conftest import BIN, EXAMPLES, ROOT, cli_env, read_jsonl
+from conftest import BIN, EXAMPLES, ROOT, bench_python, cli_env, read_jsonl
 from specs import edit_spec
 
 SEEDS = (0, 1, 2)
 RATIO = 0.9
 TIMEOUT_S = 2 * 3600
-
-
-def _bench_python() -> Path:
-    python = Path(os.environ.get("BENCH_VENV", ROOT / ".bench-venv")) / "bin" / "python"
-    if not python.exists():
-        pytest.fail(f"{python} is missing: make the SB3 venv with `bash bench/setup_venv.sh`")
-    return python
 
 
 def _pair(tmp_path: Path, seed: int, python: Path) -> tuple[float, float]:
@@ -62,7 +54,7 @@ def _pair(tmp_path: Path, seed: int, python: Path) -> tuple[float, float]:
 
 @pytest.mark.slow
 def test_sac_hopper_100k_is_within_a_tenth_of_sb3_on_the_same_seeds(tmp_path):
-    python = _bench_python()
+    python = bench_python()
     pairs = [_pair(tmp_path, seed, python) for seed in SEEDS]
     stirl_mean = sum(s for s, _ in pairs) / len(pairs)
     sb3_mean = sum(b for _, b in pairs) / len(pairs)
