@@ -16,9 +16,10 @@ sides.
 from __future__ import annotations
 
 import argparse
+import math
 import sys
+from collections.abc import Callable
 
-import numpy as np
 import torch
 from safetensors.torch import load_file
 from stable_baselines3.common.logger import configure
@@ -29,45 +30,24 @@ from sb3_common import hopper_sac
 LAYERS = 3  # 256-256: fc1, fc2 and the output layer of each critic
 
 
-def sb3_named(model) -> dict[str, torch.Tensor]:
-    """SB3's variables under stirl's names (the critics' [2, in, out] layout, as in twin_q.rs)."""
-    actor, critic, target = model.actor, model.critic, model.critic_target
+def counterparts(model) -> dict[str, list[tuple[torch.Tensor, Callable[[torch.Tensor], torch.Tensor]]]]:
+    """For each of stirl's variable names, SB3's parameters that hold it, each with the view of
+    stirl's tensor that lines up with that parameter. A critic variable is one [2, in, out]
+    tensor in stirl (twin_q.rs), and a transposed Linear per member in SB3."""
+    actor = model.actor
+    same = lambda t: t  # noqa: E731
     out = {
-        "actor.fc1.weight": actor.latent_pi[0].weight,
-        "actor.fc1.bias": actor.latent_pi[0].bias,
-        "actor.fc2.weight": actor.latent_pi[2].weight,
-        "actor.fc2.bias": actor.latent_pi[2].bias,
-        "actor.mu.weight": actor.mu.weight,
-        "actor.mu.bias": actor.mu.bias,
-        "actor.log_std.weight": actor.log_std.weight,
-        "actor.log_std.bias": actor.log_std.bias,
-        "log_alpha": model.log_ent_coef.reshape(1),
+        f"actor.{name}.{kind}": [(getattr(layer, kind), same)]
+        for name, layer in (("fc1", actor.latent_pi[0]), ("fc2", actor.latent_pi[2]), ("mu", actor.mu), ("log_std", actor.log_std))
+        for kind in ("weight", "bias")
     }
-    for prefix, net in (("qf", critic), ("qf_target", target)):
+    out["log_alpha"] = [(model.log_ent_coef, lambda t: t.reshape(model.log_ent_coef.shape))]
+    for prefix, net in (("qf", model.critic), ("qf_target", model.critic_target)):
         for k in range(LAYERS):
-            members = [net.q_networks[m][2 * k] for m in range(2)]
-            out[f"{prefix}.fc{k + 1}.weight"] = torch.stack([layer.weight.T for layer in members])
-            out[f"{prefix}.fc{k + 1}.bias"] = torch.stack([layer.bias.reshape(1, -1) for layer in members])
+            layers = [net.q_networks[m][2 * k] for m in range(2)]
+            out[f"{prefix}.fc{k + 1}.weight"] = [(layer.weight, lambda t, m=m: t[m].T) for m, layer in enumerate(layers)]
+            out[f"{prefix}.fc{k + 1}.bias"] = [(layer.bias, lambda t, m=m: t[m, 0]) for m, layer in enumerate(layers)]
     return out
-
-
-def load_stirl(model, trace: dict[str, torch.Tensor]) -> None:
-    """Copies the trace's `init.*` into SB3's networks."""
-    actor, critic, target = model.actor, model.critic, model.critic_target
-    with torch.no_grad():
-        for i, layer in ((1, actor.latent_pi[0]), (2, actor.latent_pi[2])):
-            layer.weight.copy_(trace[f"init.actor.fc{i}.weight"])
-            layer.bias.copy_(trace[f"init.actor.fc{i}.bias"])
-        for name in ("mu", "log_std"):
-            getattr(actor, name).weight.copy_(trace[f"init.actor.{name}.weight"])
-            getattr(actor, name).bias.copy_(trace[f"init.actor.{name}.bias"])
-        for prefix, net in (("qf", critic), ("qf_target", target)):
-            for k in range(LAYERS):
-                for m in range(2):
-                    layer = net.q_networks[m][2 * k]
-                    layer.weight.copy_(trace[f"init.{prefix}.fc{k + 1}.weight"][m].T)
-                    layer.bias.copy_(trace[f"init.{prefix}.fc{k + 1}.bias"][m, 0])
-        model.log_ent_coef.copy_(trace["init.log_alpha"].reshape(model.log_ent_coef.shape))
 
 
 def main() -> None:
@@ -88,7 +68,11 @@ def main() -> None:
     torch.set_num_threads(1)
     model = hopper_sac(seed=0, lr=3e-4, batch_size=batch, learning_starts=0, ent_coef="auto_1.0")
     model.set_logger(configure(None, []))
-    load_stirl(model, trace)
+    parts = counterparts(model)
+    with torch.no_grad():
+        for name, pairs in parts.items():
+            for param, view in pairs:
+                param.copy_(view(trace[f"init.{name}"]))
 
     samples = ReplayBufferSamples(
         observations=trace["batch.obs"],
@@ -109,14 +93,14 @@ def main() -> None:
         sys.exit("SB3 drew less noise than stirl: the updates do not line up")
 
     worst, off, total = 0.0, 0, 0
-    for name, got in sb3_named(model).items():
-        want = trace[f"final.{name}"]
-        moved = (want - trace[f"init.{name}"]).abs().max().item()
-        diff = (got.detach() - want).abs()
-        worst, off, total = max(worst, diff.max().item()), off + int((diff > args.close).sum()), total + diff.numel()
-        print(f"{name:24s} max |stirl - sb3| = {diff.max().item():.2e}   (moved by up to {moved:.2e})")
+    for name, pairs in parts.items():
+        diffs = [(param.detach() - view(trace[f"final.{name}"])).abs() for param, view in pairs]
+        moved = (trace[f"final.{name}"] - trace[f"init.{name}"]).abs().max().item()
+        largest = max(d.max().item() for d in diffs)
+        worst, off, total = max(worst, largest), off + sum(int((d > args.close).sum()) for d in diffs), total + sum(d.numel() for d in diffs)
+        print(f"{name:24s} max |stirl - sb3| = {largest:.2e}   (moved by up to {moved:.2e})")
     print(f"sac_against_sb3 updates={updates} batch={batch} max_diff={worst:.2e} elements_off_by_more_than_{args.close:g}={off}/{total}")
-    if not np.isfinite(worst) or worst > args.tolerance or off > args.share * total:
+    if not math.isfinite(worst) or worst > args.tolerance or off > args.share * total:
         sys.exit(1)
 
 
