@@ -7,8 +7,10 @@ processes) with one seed and that one variant.
 
 It runs in CI. Repeated on its own 10 times on 2026-12-21 (`python -m pytest -q -s
 tests/test_transfer_chain.py`, 2 vCPUs, other jobs sometimes beside it), it passed 10 of
-10: transfer success 1.0 and random 0.0 in every run, 282 to 746 s a run
-(docs/testing.md, "Learning checks in CI").
+10: transfer success 1.0 and random 0.0 in every run, 282 to 746 s a run. At the
+current examples (the sloped cap, target entropy 0 in the transfer learner), repeated
+on 2026-12-25 with nothing else running, it passed 4 of 4 (313 to 328 s a run;
+docs/testing.md, "Learning checks in CI").
 
 Budget and seed: seed 0; ST-IRL `IRL_ITERATIONS` iterations of 500 SAC steps
 (examples/demo/point_maze_st_irl.toml otherwise); the transfer learner
