@@ -47,7 +47,7 @@ def collect_dataset(server, tmp_path, expert_id: str) -> str:
     return collected.reason.removeprefix("wrote dataset ")
 
 
-BACKGROUND_KEYS = ["reward.background_low", "reward.background_high", "reward.background_weight", "reward.gradient_penalty"]
+BACKGROUND_KEYS = ["reward.background_low", "reward.background_high", "reward.background_weight", "reward.background_slope", "reward.gradient_penalty"]
 
 
 def irl_smoke_spec(dataset_id: str) -> str:

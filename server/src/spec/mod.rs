@@ -323,8 +323,8 @@ pub fn resolve(spec: &JobSpec, datasets: Option<DatasetLookup>) -> Result<Resolv
     if kind != JobKind::Irl && reward.input_noise.is_some() {
         return Err(bad("reward.input_noise", "only applies to irl jobs (the noise shapes the reward while it is learned)"));
     }
-    if kind != JobKind::Irl && background_set(&reward) {
-        return Err(bad("reward.background_low", "only applies to irl jobs (background states shape the reward while it is learned)"));
+    if let Some(key) = background_key_set(&reward).filter(|_| kind != JobKind::Irl) {
+        return Err(bad(key, "only applies to irl jobs (background states shape the reward while it is learned)"));
     }
     let reward_checkpoint = match (kind, reward.checkpoint) {
         (JobKind::Rl, Some(c)) if c.trim().is_empty() => {
@@ -562,14 +562,9 @@ fn resolve_inputs(inputs: &[u32], obs_dim: Option<u32>) -> Result<Option<Vec<u32
 /// weight and a state count. Its weight is relative to the covariance loss's
 /// pull, so only the algorithms with that loss take it.
 fn resolve_background(r: &RewardSpec, algorithm: Algorithm, obs_dim: Option<u32>) -> Result<Option<Background>, SpecError> {
-    if !background_set(r) {
-        return Ok(None);
-    }
+    let Some(key) = background_key_set(r) else { return Ok(None) };
     if !matches!(algorithm, Algorithm::StIrl | Algorithm::FIrl) {
-        return Err(bad(
-            "reward.background_low",
-            format!("does not apply to {}; only st-irl and f-irl (the covariance reward loss) take it", algorithm.name()),
-        ));
+        return Err(bad(key, format!("does not apply to {}; only st-irl and f-irl (the covariance reward loss) take it", algorithm.name())));
     }
     let (low, high) = (r.background_low.clone(), r.background_high.clone());
     if low.is_empty() && high.is_empty() && r.gradient_penalty.is_some() {
@@ -619,13 +614,19 @@ fn resolve_input_noise(noise: Option<f64>, algorithm: Algorithm) -> Result<f64, 
     Ok(if std == 0.0 { 0.0 } else { std })
 }
 
-fn background_set(r: &RewardSpec) -> bool {
-    !r.background_low.is_empty()
-        || !r.background_high.is_empty()
-        || r.background_weight.is_some()
-        || r.background_states.is_some()
-        || r.background_slope.is_some()
-        || r.gradient_penalty.is_some()
+/// The first `reward.background_*` (or `reward.gradient_penalty`) key the spec sets,
+/// so that a refusal names a key the user actually wrote.
+fn background_key_set(r: &RewardSpec) -> Option<&'static str> {
+    [
+        ("reward.background_low", !r.background_low.is_empty()),
+        ("reward.background_high", !r.background_high.is_empty()),
+        ("reward.background_weight", r.background_weight.is_some()),
+        ("reward.background_states", r.background_states.is_some()),
+        ("reward.background_slope", r.background_slope.is_some()),
+        ("reward.gradient_penalty", r.gradient_penalty.is_some()),
+    ]
+    .into_iter()
+    .find_map(|(key, set)| set.then_some(key))
 }
 
 /// Background states drawn per reward step, at most: a few times the expert and
@@ -1072,8 +1073,15 @@ mod tests {
             "reward.gradient_penalty: is taken on background states: set reward.background_low and background_high too"
         );
         assert_eq!(err("gail", box4), "reward.background_low: does not apply to gail; only st-irl and f-irl (the covariance reward loss) take it");
+        // The refusal names a key the spec sets, not one it left out.
+        assert_eq!(
+            err("maxent-irl", "background_slope = 0.2"),
+            "reward.background_slope: does not apply to maxent-irl; only st-irl and f-irl (the covariance reward loss) take it"
+        );
         let transfer = resolve_offline(&spec(&format!("kind = \"rl\"\nenv = \"stirl/PointMazeIV-v0\"\n[reward]\ncheckpoint = \"j-1\"\n{box4}")));
         assert!(transfer.unwrap_err().to_string().starts_with("reward.background_low: only applies to irl jobs"));
+        let transfer = resolve_offline(&spec("kind = \"rl\"\nenv = \"stirl/PointMazeIV-v0\"\n[reward]\ncheckpoint = \"j-1\"\nbackground_weight = 200"));
+        assert!(transfer.unwrap_err().to_string().starts_with("reward.background_weight: only applies to irl jobs"));
     }
 
     #[test]
