@@ -9,7 +9,8 @@ It runs in CI. Repeated on its own 10 times on 2026-12-21 (`python -m pytest -q 
 tests/test_transfer_chain.py`, 2 vCPUs, other jobs sometimes beside it), it passed 10 of
 10: transfer success 1.0 and random 0.0 in every run, 282 to 746 s a run. At the
 current examples (the sloped cap, target entropy 0 in the transfer learner), repeated
-on 2026-12-25 with nothing else running, it passed 4 of 4 (313 to 328 s a run;
+on 2026-12-25 (6 runs on their own, one inside scripts/test.sh), it passed
+7 of 7 (313 to 428 s a run;
 docs/testing.md, "Learning checks in CI").
 
 Budget and seed: seed 0; ST-IRL `IRL_ITERATIONS` iterations of 500 SAC steps
