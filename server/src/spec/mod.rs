@@ -323,8 +323,10 @@ pub fn resolve(spec: &JobSpec, datasets: Option<DatasetLookup>) -> Result<Resolv
     if kind != JobKind::Irl && reward.input_noise.is_some() {
         return Err(bad("reward.input_noise", "only applies to irl jobs (the noise shapes the reward while it is learned)"));
     }
-    if let Some(key) = background_key_set(&reward).filter(|_| kind != JobKind::Irl) {
-        return Err(bad(key, "only applies to irl jobs (background states shape the reward while it is learned)"));
+    if kind != JobKind::Irl {
+        if let Some(key) = background_key_set(&reward) {
+            return Err(bad(key, "only applies to irl jobs (background states shape the reward while it is learned)"));
+        }
     }
     let reward_checkpoint = match (kind, reward.checkpoint) {
         (JobKind::Rl, Some(c)) if c.trim().is_empty() => {
