@@ -9,7 +9,7 @@ It runs in CI. Repeated on its own 10 times on 2026-12-21 (`python -m pytest -q 
 tests/test_transfer_chain.py`, 2 vCPUs, other jobs sometimes beside it), it passed 10 of
 10: transfer success 1.0 and random 0.0 in every run, 282 to 746 s a run. At the
 current examples (the sloped cap, target entropy 0 in the transfer learner), repeated
-on 2026-12-25 (17 runs on their own, three inside scripts/test.sh), it passed 19 of 20
+on 2026-12-25 (21 runs on their own, three inside scripts/test.sh), it passed 23 of 24
 (313 to 459 s a run). The failure's transfer policy came to rest 0.108 from the goal's
 centre, just outside the disc (docs/testing.md, "Learning checks in CI").
 
