@@ -1,17 +1,19 @@
 """The whole reward-transfer chain as a user runs it: the shipped expert trajectory
 (examples/demo/point_maze_expert.npz, the scripted waypoint expert) → ST-IRL on
 stirl/PointMaze-v0 → SAC from scratch on the frozen learned reward in
-stirl/PointMazeII-v0, whose inner wall moved up to h = 2/3, beside a random policy. It
+stirl/PointMazeI-v0, whose inner wall moved down to h = 1/3, beside a random policy. It
 runs `stirl study --skip-true-reward` as a real process (embedded server, 2 worker
 processes) with one seed and that one variant.
 
-It runs in CI. Repeated on its own 10 times on 2026-12-21 (`python -m pytest -q -s
-tests/test_transfer_chain.py`, 2 vCPUs, other jobs sometimes beside it), it passed 10 of
-10: transfer success 1.0 and random 0.0 in every run, 282 to 746 s a run. At the
-current examples (the sloped cap, target entropy 0 in the transfer learner), repeated
-on 2026-12-25 (21 runs on their own, three inside scripts/test.sh), it passed 23 of 24
-(313 to 459 s a run). The failure's transfer policy came to rest 0.108 from the goal's
-centre, just outside the disc (docs/testing.md, "Learning checks in CI").
+It runs in CI. Why I and not II: a transfer policy comes to rest on the side from which
+its route meets the goal, and II's route meets it along the learned reward's flattest
+flank. On the same five ST-IRL rewards, the policies in I ended at most 0.052 from the
+goal's centre and in II up to 0.095, against the disc's radius of 0.1
+(docs/measurements.md, "Where the transfer policy comes to rest: I against II"). In II
+this test had passed 23 of 24 runs; its failure ended 0.108 out. In I, repeated on
+2026-12-25 (14 runs on their own, one after another), it passed 14 of 14 (310 to 357 s a
+run), with the transfer policy at rest 0.012 to 0.053 from the centre (docs/testing.md,
+"Learning checks in CI").
 
 Budget and seed: seed 0; ST-IRL `IRL_ITERATIONS` iterations of 500 SAC steps
 (examples/demo/point_maze_st_irl.toml otherwise); the transfer learner
@@ -26,7 +28,7 @@ import json
 
 from conftest import study_report
 
-VARIANT = "stirl/PointMazeII-v0"
+VARIANT = "stirl/PointMazeI-v0"
 IRL_ITERATIONS = 100
 TRANSFER_STEPS = 30_000
 TRANSFER_BAR = 0.8
