@@ -11,8 +11,8 @@ flank. On the same five ST-IRL rewards, the policies in I ended at most 0.052 fr
 goal's centre and in II up to 0.095, against the disc's radius of 0.1
 (docs/measurements.md, "Where the transfer policy comes to rest: I against II"). In II
 this test had passed 23 of 24 runs; its failure ended 0.108 out. In I, repeated on
-2026-12-25 (14 runs on their own, one after another, and one inside scripts/test.sh), it
-passed 15 of 15 (310 to 357 s a run), with the transfer policy at rest 0.012 to 0.053
+2026-12-25 (16 runs on their own, one after another, and one inside scripts/test.sh), it
+passed 17 of 17 (310 to 357 s a run), with the transfer policy at rest 0.012 to 0.053
 from the centre (docs/testing.md, "Learning checks in CI").
 
 Budget and seed: seed 0; ST-IRL `IRL_ITERATIONS` iterations of 500 SAC steps
