@@ -5,15 +5,10 @@ stirl/PointMazeI-v0, whose inner wall moved down to h = 1/3, beside a random pol
 runs `stirl study --skip-true-reward` as a real process (embedded server, 2 worker
 processes) with one seed and that one variant.
 
-It runs in CI. Why I and not II: a transfer policy comes to rest on the side from which
-its route meets the goal, and II's route meets it along the learned reward's flattest
-flank. On the same five ST-IRL rewards, the policies in I ended at most 0.052 from the
-goal's centre and in II up to 0.095, against the disc's radius of 0.1
-(docs/measurements.md, "Where the transfer policy comes to rest: I against II"). In II
-this test had passed 23 of 24 runs; its failure ended 0.108 out. In I, repeated on
-2026-12-25 (16 runs on their own, one after another, and one inside scripts/test.sh), it
-passed 17 of 17 (310 to 357 s a run), with the transfer policy at rest 0.012 to 0.053
-from the centre (docs/testing.md, "Learning checks in CI").
+It runs in CI. It transfers into I rather than II because II's route meets the goal
+along the learned reward's flattest flank, where policies come to rest nearer the disc's
+edge (docs/measurements.md, "Where the transfer policy comes to rest: I against II").
+How often it passed, in I and before in II: docs/testing.md, "Learning checks in CI".
 
 Budget and seed: seed 0; ST-IRL `IRL_ITERATIONS` iterations of 500 SAC steps
 (examples/demo/point_maze_st_irl.toml otherwise); the transfer learner
